@@ -13,8 +13,8 @@ from regen_suspension.roads import MeasuredRoad
 from regen_suspension.simulation import prepare_case, run_many
 
 
-def _step_road(height_m=0.02, ramp_m=0.3, at_m=5.0, length_m=40.0, dx=0.005):
-    """Smooth step up (raised-cosine ramp), elevation positive up."""
+def _step_road(height_m=0.02, ramp_m=0.3, at_m=5.0, length_m=40.0, dx=0.01):
+    """Smooth step up (raised-cosine ramp), elevation positive up; sampled to 500 Hz at 36 km/h (max_input_hz)."""
     x = np.arange(0.0, length_m + dx / 2, dx)
     s = np.clip((x - at_m) / ramp_m, 0.0, 1.0)
     h = height_m * 0.5 * (1 - np.cos(math.pi * s))

@@ -21,7 +21,6 @@ import math
 import numpy as np
 import pandas as pd
 from scipy import fft as sfft
-from scipy import signal
 
 from . import _layout as L
 
@@ -294,6 +293,8 @@ def welch_psd(x, dt_s: float, resolution_hz: float = 0.1):
     x = np.asarray(x, float)
     nper = int(2 ** math.ceil(math.log2(1.0 / (resolution_hz * dt_s))))
     nper = min(nper, x.size)
+    from scipy import signal  # imported here: scipy.signal alone doubles the package's import time
+
     return signal.welch(x, fs=1.0 / dt_s, nperseg=nper, detrend="constant")
 
 

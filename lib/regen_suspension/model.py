@@ -29,9 +29,12 @@ import numpy as np
 from . import _layout as L
 from .circuit import damper_force
 from .dampers import target_branch
-from .parameters import CircuitParams, GeneratorParams, VehicleParams, thesis_circuit, thesis_generator, thesis_vehicle
+from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, thesis_circuit, thesis_generator,
+                         thesis_vehicle)
 
 N_STATE = 5
+#: the state vector of :func:`make_rhs` and the compiled core, with units
+STATE_LAYOUT = ("xs_m", "vs_mps", "xu_m", "vu_mps", "i_a")
 
 # ------------------------------------------------------------- scalar core
 
@@ -109,16 +112,30 @@ def make_rhs(p: np.ndarray, road_xo, road_vo):
     Plain Python: it calls the very scalar functions that the compiled
     integrator uses, so both always solve the same equations.
 
+    The state is ``y = [xs, vs, xu, vu, i]`` (:data:`STATE_LAYOUT`): sprung and unsprung
+    displacements (m, down +, from static equilibrium) and velocities (m/s), and the coil current
+    (A; constant unless the generator's inductance is on). ``f`` returns dy/dt in the same order.
+
     Parameters
     ----------
     p : ndarray
         Flat parameter vector from :func:`pack_params`.
     road_xo, road_vo : callable
         Road displacement (m, positive down) and its rate (m/s) as functions of t.
+
+    Raises
+    ------
+    ParameterError
+        From ``f``, when ``y`` does not have the 5 entries of :data:`STATE_LAYOUT`.
     """
     p = np.asarray(p, float)
+    if p.shape != (L.N_PARAMS,):
+        raise ParameterError(f"p has shape {p.shape}: must be the ({L.N_PARAMS},) vector of pack_params()")
 
     def f(t, y):
+        if len(y) != N_STATE:
+            raise ParameterError(f"y has {len(y)} entries: the state is {N_STATE} entries, "
+                                 f"[{', '.join(STATE_LAYOUT)}]")
         return list(derivatives(y[0], y[1], y[2], y[3], y[4], road_xo(t), road_vo(t), p))
 
     return f

@@ -195,19 +195,30 @@ class CircuitParams(_Validated):
         return self.battery_voltage_v + self.diode_drop_v
 
 
-def thesis_vehicle() -> VehicleParams:
-    """Vehicle parameters of thesis Table 2.3."""
-    return VehicleParams()
+def _build(cls, changes: dict):
+    """``cls(**changes)``; a name that is not a field is a :class:`ParameterError` listing the fields."""
+    from dataclasses import fields
+
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(changes) - set(names))
+    if unknown:
+        raise ParameterError(f"{cls.__name__}: unknown parameter(s) {unknown}; the fields are {names}")
+    return cls(**changes)
+
+
+def thesis_vehicle(**changes) -> VehicleParams:
+    """Vehicle parameters of thesis Table 2.3, with any field changed (``thesis_vehicle(ms_kg=300)``)."""
+    return _build(VehicleParams, changes)
 
 
 def thesis_generator(**changes) -> GeneratorParams:
-    """Generator parameters of thesis Table 2.4 (stated values)."""
-    return GeneratorParams(**changes)
+    """Generator parameters of thesis Table 2.4 (stated values), with any field changed."""
+    return _build(GeneratorParams, changes)
 
 
 def thesis_circuit(**changes) -> CircuitParams:
-    """Charging-circuit parameters of section 2.4.4."""
-    return CircuitParams(**changes)
+    """Charging-circuit parameters of section 2.4.4, with any field changed."""
+    return _build(CircuitParams, changes)
 
 
 def natural_frequencies_hz(vehicle: VehicleParams | None = None) -> tuple[float, float]:

@@ -1,7 +1,8 @@
 """Figures. The only numeric-side module that imports matplotlib.
 
 Every function takes computed data (DataFrames from the sweeps and runs) and
-returns a :class:`matplotlib.figure.Figure`; :func:`save` writes it as PNG.
+returns a :class:`matplotlib.figure.Figure`; :func:`save` writes it as PNG at 150 dpi (and SVG or
+PDF on request), :class:`FigureSet` does so for a notebook and lists what it wrote.
 Titles carry the thesis figure number they reproduce.
 """
 from __future__ import annotations
@@ -25,18 +26,82 @@ STYLE = {
 }
 
 
-def save(fig, out_dir, name: str, close: bool = True) -> Path:
-    """Save ``fig`` as ``out_dir/name.png`` (folder created); close it unless ``close=False``.
+#: house style of every figure: paper-ready sizes (legends >= 9 pt)
+RC = {"font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10, "legend.fontsize": 9,
+      "xtick.labelsize": 9, "ytick.labelsize": 9, "figure.dpi": 100, "savefig.dpi": 150}
+MIN_LEGEND_PT = 9.0
+DPI = 150  # PNG resolution, dots per inch
+FORMATS = ("png", "svg", "pdf")
 
-    Notebooks pass ``close=False`` so that the figure is also shown inline.
+
+def use_style() -> None:
+    """Apply :data:`RC` to matplotlib (the notebooks call this once)."""
+    plt.rcParams.update(RC)
+
+
+def _legible(fig) -> None:
+    """Raise every legend's text to at least :data:`MIN_LEGEND_PT`."""
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    for leg in legends:
+        for t in leg.get_texts():
+            if t.get_fontsize() < MIN_LEGEND_PT:
+                t.set_fontsize(MIN_LEGEND_PT)
+
+
+def check_formats(formats) -> tuple:
+    """``"png"``, ``"png,svg"`` or a list of them -> a tuple that always starts with ``"png"``."""
+    items = [f.strip().lower() for f in (formats.split(",") if isinstance(formats, str) else formats) if f.strip()]
+    bad = sorted(set(items) - set(FORMATS))
+    if bad:
+        raise ValueError(f"figure_formats = {formats!r}: unknown format(s) {bad}; allowed: {', '.join(FORMATS)}")
+    return ("png",) + tuple(f for f in dict.fromkeys(items) if f != "png")
+
+
+def save(fig, out_dir, name: str, close: bool = True, formats=("png",)) -> Path:
+    """Save ``fig`` as ``out_dir/name.png`` at :data:`DPI` (and ``.svg``/``.pdf`` when asked).
+
+    Legends are raised to at least 9 pt first. The folder is created. Notebooks pass
+    ``close=False`` so that the figure is also shown inline. Returns the PNG's path.
     """
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
-    path = d / f"{name}.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _legible(fig)
+    for fmt in check_formats(formats):
+        fig.savefig(d / f"{name}.{fmt}", dpi=DPI, bbox_inches="tight")
     if close:
         plt.close(fig)
-    return path
+    return d / f"{name}.png"
+
+
+class FigureSet:
+    """The figures of one notebook: saved under ``folder`` in the chosen formats, and listed.
+
+    ``figs.save(fig, "fig3.1_acc_transmissibility")`` writes the PNG (plus SVG/PDF when
+    ``formats`` asks for them), keeps the figure open for inline display, and records the name,
+    so that a notebook can say what it wrote and a test can count it.
+    """
+
+    def __init__(self, folder, formats="png"):
+        self.folder = Path(folder)
+        self.formats = check_formats(formats)
+        self.names: list[str] = []
+
+    def save(self, fig, name: str) -> Path:
+        path = save(fig, self.folder, name, close=False, formats=self.formats)
+        self.names.append(name)
+        return path
+
+    def __len__(self):
+        return len(self.names)
+
+
+def settings_note(**values) -> str:
+    """``", B = 1.5 T, seed 7"``: the settings that differ from the defaults, for figure titles.
+
+    Each keyword is ``name=(value, default, format)``; only the changed ones are listed.
+    """
+    parts = [fmt.format(v) for v, default, fmt in values.values() if v != default]
+    return (", " + ", ".join(parts)) if parts else ""
 
 
 def force_velocity(zdot_mps=None, laws=None, title="Damper force-velocity characteristics (Figs. 2.2, 2.8, 2.9)"):
@@ -112,12 +177,27 @@ def power_split_bars(metrics_rows: dict, title: str):
     return fig
 
 
-def psd_curves(psds: dict, column: str, ylabel: str, title: str, fmax: float = 30.0):
-    """PSDs (DataFrames indexed by freq_hz) on log axes."""
+def psd_curves(psds: dict, column: str, ylabel: str, title: str, fmax: float = 30.0, band_hz=None,
+               fmin: float = 0.1):
+    """PSDs (DataFrames indexed by freq_hz) on log axes.
+
+    The axis spans ``[fmin, fmax]`` Hz cut to ``band_hz`` (the road input's temporal band at
+    that speed, ``road.band_hz(speed)``), so the figure shows no cliff where the road's spectrum
+    ends: beyond the band edge a PSD only falls by decades of numerical noise.
+    """
+    lo, hi = fmin, fmax
+    if band_hz is not None:
+        lo, hi = max(lo, band_hz[0]), min(hi, band_hz[1])
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    top = []
     for name, df in psds.items():
-        sel = (df.index > 0) & (df.index <= fmax)
+        sel = (df.index >= lo) & (df.index <= hi)
         ax.loglog(df.index[sel], df[column][sel], **STYLE.get(name, {"label": name}))
+        top.append(df[column][sel].max())
+    ax.set_xlim(lo, hi)
+    if top:  # at most 5 decades below the highest peak: the rest is the band's far tail
+        ymax = max(top)
+        ax.set_ylim(max(ax.get_ylim()[0], ymax * 1e-5), ymax * 2.0)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -147,19 +227,29 @@ def road_psd(roads: dict, iso_classes=("A", "B", "C", "D", "E"), title="Road PSD
 
 
 def time_history(run, t_window_s: float, title: str):
-    """Steady-state time history: Zdot, E_in, i and Re (Figs. 3.7-3.10)."""
+    """Steady-state time history: Zdot, E_in, i and Re, and the circuit mode below (Figs. 3.7-3.10).
+
+    The charging threshold |E_in| = E_ch is drawn on the E_in panel; the mode (shunt A-C or
+    charging A-B) has its own strip, so the panels stay readable whatever share of the time the
+    circuit charges. The title gives that share.
+    """
     df = run.df.loc[run.df.index[-1] - t_window_s:]
-    fig, axes = plt.subplots(4, 1, figsize=(7, 8), sharex=True)
+    fig, axes = plt.subplots(5, 1, figsize=(7, 8.6), sharex=True, gridspec_kw={"height_ratios": [3, 3, 3, 3, 1]})
     spec = [("zdot_mps", "$\\dot Z$ (m/s)"), ("ein_v", "$E_{in}$ (V)"), ("current_a", "$i$ (A)"), ("re_ohm", "$R_e$ ($\\Omega$)")]
     for ax, (col, lab) in zip(axes, spec):
         ax.plot(df.index, df[col], lw=1.2)
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
-    charging = df["mode"].to_numpy() == 1
-    for ax in axes:
-        ax.fill_between(df.index, 0, 1, where=charging, transform=ax.get_xaxis_transform(), color="tab:green", alpha=0.12,
-                        label="charging (A-B)")
-    axes[0].legend(loc="upper right", fontsize=8)
+    eth = run.circuit.threshold_v
+    for sgn in (1, -1):
+        axes[1].axhline(sgn * eth, color="tab:green", ls="--", lw=0.9, label="$\\pm E_{ch}$" if sgn > 0 else None)
+    axes[1].legend(loc="upper right")
+    mode = df["mode"].to_numpy()
+    axes[-1].step(df.index, mode, where="post", color="tab:green", lw=1.2)
+    axes[-1].set_yticks([0, 1], ["shunt", "charging"])
+    axes[-1].set_ylim(-0.3, 1.3)
+    axes[-1].grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    axes[0].set_title(title)
+    share = float(np.mean(mode == 1))
+    axes[0].set_title(f"{title}; charging {100 * share:.0f} % of the time")
     return fig

@@ -32,6 +32,7 @@ import numpy as np
 from scipy import fft as sfft
 
 from .parameters import ParameterError, check_positive
+from .paths import data_dir
 
 N0_CYCLES_PER_M = 0.1  # ISO 8608 reference spatial frequency
 
@@ -281,10 +282,26 @@ class RandomRoad(Road):
     def max_input_frequency_hz(self, speed_mps):
         return self.n_max_cpm * speed_mps
 
+    def band_hz(self, speed_kmh: float) -> tuple[float, float]:
+        """Temporal band (Hz) of the road input at ``speed_kmh``: n_min v to n_max v."""
+        v = kmh_to_mps(speed_kmh)
+        return self.n_min_cpm * v, self.n_max_cpm * v
+
     def describe(self):
         return {"road": self.label, "gd_n0_m3": self.gd_n0_m3, "waviness": self.waviness,
                 "road_factor": self.road_factor, "length_m": self.length_m, "seed": self.seed,
                 "n_min_cpm": self.n_min_cpm, "n_max_cpm": self.n_max_cpm, "stand_in": self.stand_in}
+
+    def scaled(self, factor: float) -> "RandomRoad":
+        """Copy with the PSD multiplied by ``factor`` (> 0); the name says so when factor != 1.
+
+        ``city_road().scaled(2)`` is named ``"city (calibrated stand-in) x2"``, so every table and
+        figure label carries the roughness actually in use.
+        """
+        f = check_positive("road_factor", factor, "PSD multiplier, -")
+        if f == 1.0:
+            return self
+        return self.with_(road_factor=self.road_factor * f, label=f"{self.label} x{f:g}")
 
     def with_(self, **changes) -> "RandomRoad":
         """Copy with changed fields (e.g. ``road.with_(road_factor=2)``)."""
@@ -325,17 +342,6 @@ def iso8608_class_of(gd_n0_m3: float) -> str:
 # -------------------------------------------------------------- city stand-in
 
 
-def data_dir() -> Path:
-    """The repository's ``data/`` folder (``REGEN_DATA_DIR`` overrides)."""
-    import os
-
-    env = os.environ.get("REGEN_DATA_DIR")
-    d = Path(env) if env else Path(__file__).resolve().parents[2] / "data"
-    if not d.is_dir():
-        raise FileNotFoundError(f"data folder not found at {d}; set REGEN_DATA_DIR to the repository's data/")
-    return d
-
-
 CITY_FILE = "city_road_standin.json"
 
 
@@ -353,16 +359,15 @@ def city_road(road_factor: float = 1.0, length_m: float | None = None, seed: int
     see :mod:`regen_suspension.calibration`.
     """
     fit = city_road_fit()
-    return RandomRoad(gd_n0_m3=fit["gd_n0_m3"], waviness=fit["waviness"], road_factor=road_factor,
-                      length_m=length_m or fit["length_m"], seed=fit["seed"] if seed is None else seed,
-                      n_min_cpm=fit["n_min_cpm"], n_max_cpm=fit["n_max_cpm"],
-                      label="city (calibrated stand-in)" if road_factor == 1.0 else f"city stand-in x{road_factor:g}",
-                      stand_in=True)
+    base = RandomRoad(gd_n0_m3=fit["gd_n0_m3"], waviness=fit["waviness"], length_m=length_m or fit["length_m"],
+                      seed=fit["seed"] if seed is None else seed, n_min_cpm=fit["n_min_cpm"],
+                      n_max_cpm=fit["n_max_cpm"], label="city (calibrated stand-in)", stand_in=True)
+    return base.scaled(road_factor)
 
 
 def offroad_road(length_m: float | None = None, seed: int | None = None) -> RandomRoad:
     """The thesis's off-road: the city road with its PSD multiplied by 1.5 (section 2.5)."""
-    return city_road(1.5, length_m, seed).with_(label="off-road (city stand-in x1.5)")
+    return city_road(1.0, length_m, seed).with_(road_factor=1.5, label="off-road (city stand-in x1.5)")
 
 
 # ----------------------------------------------------------- measured roads
@@ -475,11 +480,11 @@ def read_profile_csv(path, spacing_m: float | None = None, detrend: bool = True,
         x.append(xv * sx)
         h.append(hv * sh)
     x, h = np.array(x), np.array(h)
-    if x.size < 8:
-        raise ProfileError(f"{p}: needs at least 8 points, found {x.size}")
-    bad = np.nonzero(np.diff(x) <= 0)[0]
+    bad = np.nonzero(np.diff(x) <= 0)[0]  # order first: a short file in the wrong order is foremost misordered
     if bad.size:
         raise ProfileError(f"{p}, row {bad[0] + 3}: distance must increase strictly ({x[bad[0]]:g} then {x[bad[0] + 1]:g} m)")
+    if x.size < 8:
+        raise ProfileError(f"{p}: needs at least 8 points, found {x.size}")
     dx = float(np.median(np.diff(x))) if spacing_m is None else check_positive("spacing_m", spacing_m, "resampling step, m")
     grid = np.arange(x[0], x[-1] + 1e-12, dx)
     hg = np.interp(grid, x, h)

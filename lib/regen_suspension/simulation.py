@@ -47,6 +47,15 @@ DT_MAX_S = 1e-3
 STEPS_PER_PERIOD = 10  # input samples fall on the RK4 stages exactly; see the module docstring
 STABILITY_LIMIT = 0.5  # |lambda| dt allowed (RK4 is stable to 2.78; 0.5 keeps it accurate)
 DIVERGENCE_BOUND = 100.0  # |x| in m or |v| in m/s beyond which a run is called diverged
+#: Highest input frequency a case may have, Hz (``max_input_hz`` of :func:`simulate`). The random roads
+#: stop at 10 cycles/m, i.e. 500 Hz at 180 km/h; the lumped two-mass model with a point-contact tyre has
+#: no meaning far above its 9 Hz wheel hop (tyre belt modes start near 80-100 Hz), and an input above
+#: this would only make the step rule (10 steps per period) ask for millions of steps.
+MAX_INPUT_HZ = 500.0
+#: Largest memory one case may need, MB (``max_memory_mb`` of :func:`simulate`): estimated before anything
+#: is allocated, from the number of steps, the recorded samples and the road samples.
+MAX_MEMORY_MB = 2000.0
+BYTES_PER_RECORD = 8 * (2 * 14 + 12)  # kernel buffer (14 channels) + Run's copies + 12 derived channels
 
 #: recorded channels, in kernel order, with units
 CHANNELS = (
@@ -387,11 +396,36 @@ def choose_dt(vehicle, damper, generator, circuit, f_input_hz, dt_s=None, dt_max
     return dt
 
 
+def estimated_memory_mb(n_steps: int, n_records: int, road: Road, speed_mps: float, dt_s: float) -> float:
+    """Memory one case needs, MB: its recorded samples, the road input and the road's profile."""
+    nbytes = n_records * BYTES_PER_RECORD
+    if not isinstance(road, SineRoad):  # a sine is generated inside the kernel
+        nbytes += (2 * n_steps + 1) * 16  # xo, vo on the half-step grid
+        if hasattr(road, "_points_for"):
+            nbytes += road._points_for(speed_mps, dt_s) * 48  # profile h, dh, their periodic copies, FFT work
+    return nbytes / 1e6
+
+
+def check_size(label: str, n_steps: int, dt_s: float, n_records: int, need_mb: float, max_memory_mb: float) -> None:
+    """Raise :class:`ParameterError`, with the numbers, when a case needs more than ``max_memory_mb``."""
+    limit = check_positive("max_memory_mb", max_memory_mb, "memory limit of one case, MB")
+    if need_mb > limit:
+        raise ParameterError(
+            f"case '{label}' needs about {need_mb:,.0f} MB ({n_steps:,} steps of {dt_s:.3g} s, {n_records:,} "
+            f"recorded samples): more than max_memory_mb = {limit:g}; shorten duration_s, record less "
+            f"(record_from_s, stride) or raise max_memory_mb")
+
+
 def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | None = None, duration_s: float | None = None,
                  vehicle: VehicleParams | None = None, generator: GeneratorParams | None = None,
                  circuit: CircuitParams | None = None, dt_s: float | None = None, record_from_s: float = 0.0,
-                 stride: int = 1, name: str = "") -> Case:
-    """Build one :class:`Case` (validated) without running it."""
+                 stride: int = 1, name: str = "", max_input_hz: float = MAX_INPUT_HZ,
+                 max_memory_mb: float = MAX_MEMORY_MB, record_dt_s: float | None = None) -> Case:
+    """Build one :class:`Case` (validated, size checked) without running it.
+
+    Raises :class:`ParameterError` for an input frequency above ``max_input_hz`` (Hz) and for a case
+    whose estimated memory exceeds ``max_memory_mb`` (MB), before anything large is allocated.
+    """
     vehicle = vehicle or thesis_vehicle()
     damper = damper or regenerative()
     generator = generator or thesis_generator()
@@ -409,6 +443,13 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
     duration_s = check_positive("duration_s", duration_s, "simulated time, s")
     label = name or f"{damper.name} on {road.name}" + (f" at {speed_kmh:g} km/h" if speed_kmh else "")
     f_in = road.max_input_frequency_hz(v)
+    f_lim = check_positive("max_input_hz", max_input_hz, "highest input frequency allowed, Hz")
+    if f_in > f_lim:
+        raise ParameterError(
+            f"input frequency {f_in:.4g} Hz ({label}) is above max_input_hz = {f_lim:g} Hz, the highest the "
+            f"quarter-car model represents (a lumped two-mass model with a point-contact tyre)"
+            + ("; resample the profile coarser (read_profile_csv(spacing_m=...)) or drive slower"
+               if hasattr(road, "distance_m") else ""))
     dt = choose_dt(vehicle, damper, generator, circuit, f_in, dt_s, case=label)
     if not isinstance(road, SineRoad):
         dt = road.adjust_dt(v, dt)
@@ -416,16 +457,21 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
     if abs(n_steps * dt - duration_s) > 1e-9 * duration_s:
         n_steps = int(math.floor(duration_s / dt + 1e-9))
     p = pack_params(vehicle, damper, generator, circuit)
+    rec_start = int(math.ceil(check_positive("record_from_s", record_from_s, "s", allow_zero=True) / dt - 1e-9))
+    stride = int(stride)
+    if stride < 1:
+        raise ParameterError(f"stride = {stride}: must be an integer >= 1")
+    if record_dt_s is not None:  # record at most every record_dt_s: the step can be much finer
+        stride = max(stride, int(check_positive("record_dt_s", record_dt_s, "recording interval, s") / dt + 1e-9))
+    n_rec = 0 if rec_start > n_steps else (n_steps - rec_start) // stride + 1
+    # before the road is sampled or any buffer allocated
+    check_size(label, n_steps, dt, n_rec, estimated_memory_mb(n_steps, n_rec, road, v, dt), max_memory_mb)
     y0 = np.zeros(N_STATE)
     if not isinstance(road, SineRoad):
         # start resting on the road, moving with it: no artificial start transient
         xo0, vo0 = road.sample(v, dt, 0)
         y0[0] = y0[2] = xo0[0]
         y0[1] = y0[3] = vo0[0]
-    rec_start = int(math.ceil(check_positive("record_from_s", record_from_s, "s", allow_zero=True) / dt - 1e-9))
-    stride = int(stride)
-    if stride < 1:
-        raise ParameterError(f"stride = {stride}: must be an integer >= 1")
     info = {"case": label, "speed_kmh": speed_kmh, "duration_s": n_steps * dt, "dt_s": dt,
             **road.describe(), **damper.describe(), **{f"vehicle_{k}": x for k, x in vehicle.as_dict().items()},
             "flux_density_t": generator.flux_density_t, "inductance": generator.inductance,
@@ -563,7 +609,9 @@ class Run:
 
 
 def simulate(road: Road, damper: Damper | None = None, speed_kmh: float | None = None, duration_s: float | None = None,
-             *, vehicle=None, generator=None, circuit=None, dt_s=None, record_from_s=0.0, stride=1, name="") -> Run:
+             *, vehicle=None, generator=None, circuit=None, dt_s=None, record_from_s=0.0, stride=1, name="",
+             max_input_hz: float = MAX_INPUT_HZ, max_memory_mb: float = MAX_MEMORY_MB,
+             record_dt_s: float | None = None) -> Run:
     """Run one scenario and return a :class:`Run` (time-indexed DataFrame in ``.df``).
 
     Parameters
@@ -582,15 +630,24 @@ def simulate(road: Road, damper: Damper | None = None, speed_kmh: float | None =
         Time step, s; chosen automatically by default (:func:`choose_dt`).
     record_from_s, stride : optional
         Record from this time on, every ``stride`` steps.
+    record_dt_s : float, optional
+        Record at most every ``record_dt_s`` seconds (raises the stride where the step is finer).
+    max_input_hz : float
+        Highest input frequency accepted, Hz (default :data:`MAX_INPUT_HZ`, 500 Hz).
+    max_memory_mb : float
+        Largest estimated memory of the case, MB (default :data:`MAX_MEMORY_MB`); checked before
+        anything is allocated.
 
     Raises
     ------
     ParameterError
-        Bad input (names the parameter, the value and what is allowed).
+        Bad input (names the parameter, the value and what is allowed), an input frequency above
+        ``max_input_hz`` or a case larger than ``max_memory_mb``.
     SimulationError
         The run diverged (names the case and the time).
     """
-    case = prepare_case(road, damper, speed_kmh, duration_s, vehicle, generator, circuit, dt_s, record_from_s, stride, name)
+    case = prepare_case(road, damper, speed_kmh, duration_s, vehicle, generator, circuit, dt_s, record_from_s, stride, name,
+                        max_input_hz, max_memory_mb, record_dt_s)
     (_, rec, status), = run_cases([case], memory_mb=1e9)
     if status >= 0:
         raise SimulationError(divergence_message(case, status))

@@ -24,11 +24,12 @@ SETTLE_S = 12.0  # sine: transient allowance before the measuring window (body m
 WINDOW_S = 1.0  # steady-state metrics over whole periods spanning at least this long (and at least one period)
 
 
-def sine_duration_s(frequency_hz: float, min_duration_s: float = 20.0, window_s: float = WINDOW_S) -> float:
+def sine_duration_s(frequency_hz: float, min_duration_s: float = 20.0, window_s: float = WINDOW_S,
+                    settle_s: float = SETTLE_S) -> float:
     """Simulated time of a sine case: at least ``min_duration_s``, and settle + a window of whole periods."""
     period = 1.0 / frequency_hz
     periods = max(1, math.ceil(window_s / period))
-    return max(min_duration_s, SETTLE_S + periods * period)
+    return max(min_duration_s, settle_s + periods * period)
 
 
 def _as_damper(d) -> Damper:
@@ -54,6 +55,21 @@ def sine_sweep(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None 
     :func:`regen_suspension.metrics.sine_metrics`, the case parameters and
     ``error``.
     """
+    freqs = np.atleast_1d(np.asarray(freqs_hz, float))
+    cases = sine_cases(freqs, amplitude_m, damper, vehicle=vehicle, generator=generator, circuit=circuit, dt_s=dt_s,
+                       min_duration_s=min_duration_s)
+    df = run_many(cases, sine_metrics, errors)
+    df.index = pd.Index(freqs, name="freq_hz")
+    return df
+
+
+def sine_cases(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None = None, *, vehicle=None,
+               generator=None, circuit=None, dt_s=None, min_duration_s: float = 20.0,
+               settle_s: float = SETTLE_S) -> list:
+    """The prepared cases of :func:`sine_sweep` (one per frequency), recording only the steady window.
+
+    ``settle_s`` (s) is left for the transient before the window; the sweeps keep the default 12 s.
+    """
     d = _as_damper(damper) if damper is not None else regenerative()
     freqs = np.atleast_1d(np.asarray(freqs_hz, float))
     if freqs.size == 0:
@@ -61,14 +77,12 @@ def sine_sweep(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None 
     cases = []
     for f in freqs:
         f = check_positive("freqs_hz", f, "sine frequency, Hz")
-        dur = sine_duration_s(f, min_duration_s)
+        dur = sine_duration_s(f, min_duration_s, settle_s=check_positive("settle_s", settle_s, "settling time, s"))
         period = 1.0 / f
         window = max(1, math.ceil(WINDOW_S / period)) * period
         cases.append(prepare_case(SineRoad(amplitude_m, f), d, None, dur, vehicle, generator, circuit, dt_s,
                                   record_from_s=max(0.0, dur - window - 0.01), name=f"{d.name}, {f:g} Hz"))
-    df = run_many(cases, sine_metrics, errors)
-    df.index = pd.Index(freqs, name="freq_hz")
-    return df
+    return cases
 
 
 def speed_sweep(speeds_kmh, roads, dampers, *, vehicle=None, generator=None, circuit=None, dt_s=None,
@@ -104,8 +118,7 @@ def speed_sweep(speeds_kmh, roads, dampers, *, vehicle=None, generator=None, cir
     for ir, r in enumerate(roads):
         for js, s in enumerate(speeds):  # dampers innermost: consecutive cases share the road samples
             for kd, d in enumerate(dampers):
-                c = prepare_case(r, d, s, None, vehicle, generator, circuit, dt_s)
-                c.stride = max(1, int(record_dt_s / c.dt_s + 1e-9))
+                c = prepare_case(r, d, s, None, vehicle, generator, circuit, dt_s, record_dt_s=record_dt_s)
                 cases.append(c)
                 keys.append((r.name, _label(d), s))
                 order.append((ir, kd, js))

@@ -86,6 +86,49 @@ class Studies:
         return inductance_study(freqs_hz, amplitude_m)
 
 
+def _source_key() -> str:
+    """Hash of everything the studies depend on: the package's source and the data files."""
+    import hashlib
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).parent.glob("*.py")) + sorted(p for p in data_dir().iterdir() if p.is_file()):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def studies(cache: bool = True) -> Studies:
+    """:class:`Studies` at the thesis's parameters, computed once and kept on disk.
+
+    The chapter notebooks all quote the same comparison; the first to run computes it, the others
+    load it from ``runs/.cache/studies-<key>.pkl``. The key hashes the package's source and the
+    data files, so any change to either recomputes. ``cache=False`` always computes.
+    """
+    import os
+    import pickle
+    import tempfile
+
+    from .paths import runs_dir
+
+    if not cache:
+        return Studies()
+    path = runs_dir() / ".cache" / f"studies-{_source_key()}.pkl"
+    if path.is_file():
+        try:
+            with open(path, "rb") as fh:
+                return pickle.load(fh)
+        except Exception:  # a damaged or foreign file is recomputed, never trusted
+            pass
+    st = Studies()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "wb") as fh:
+        pickle.dump(st, fh)
+    os.replace(tmp, path)  # atomic: a reader sees the old file or the whole new one
+    return st
+
+
 def policy_comparison(road, speeds_kmh=(10.0, 30.0, 50.0, 80.0)) -> pd.DataFrame:
     """Feasible vs thesis switching policy on ``road``: ride, road load and energy.
 

@@ -8,36 +8,56 @@ recomputes, updates the artists in place and replaces the image bytes. The
 panel also keeps its last result in ``panel.result`` so notebooks and tests
 can read numbers, never only look at pixels.
 
-Controls: speed (km/h), Re (ohm, used by the fixed-Re damper), B (T) and road
-factor, plus a damper and a road choice where they make sense.
+A control that cannot act for the current choice (Re for a damper whose
+controller sets Re, B for the conventional damper) is disabled, and a one-line
+reason stands beside it. Every panel shows speed (km/h), Re (ohm), B (T) and
+road factor.
+
+Displayed in a notebook, a panel is a live widget in JupyterLab; a reader
+without a kernel (the HTML export) sees a static snapshot of its first state
+instead, with a line saying so.
 """
 from __future__ import annotations
 
+import base64
+import html
 import io
 import time
 
 import ipywidgets as W
 import numpy as np
+import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from . import dampers as D
-from .circuit import required_re
+from .circuit import charging_threshold_mps, required_re
 from .metrics import road_psds
-from .parameters import thesis_generator
+from .parameters import thesis_circuit, thesis_generator
 from .roads import city_road, iso8608_road, offroad_road
-from .simulation import simulate
-from .sweeps import sine_sweep
+from .metrics import sine_metrics
+from .simulation import Run, SimulationError, divergence_message, prepare_case, run_cases
+from .sweeps import sine_cases
 
 DAMPER_CHOICES = ("conventional", "discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric", "fixed_re")
 ROAD_CHOICES = ("city (stand-in)", "off-road (stand-in x1.5)", "ISO 8608 class C", "ISO 8608 class D")
-RUN_S = 60.0  # random-road runs of the panels: 60 s, as the latency target says
+RUN_S = 60.0  # random-road runs of the panels: 60 s
+RECORD_DT_S = 1e-3  # recorded every 1 ms (as the speed sweeps): PSDs to 500 Hz, metrics at 60,000 samples
+PANEL_SINE_FREQS_HZ = np.geomspace(0.5, 15.0, 24)  # the ride panel's transmissibility grid
+# the panel leaves 6 s for the sine transient (the notebooks' sweeps: 12 s): the body mode decays with
+# 1/(zeta omega) = 0.5 s at the thesis's damping, so < 1e-5 of it is left; a lightly damped choice (a large
+# fixed Re, a small B: zeta ~ 0.1) keeps ~0.5 %
+PANEL_SINE_SETTLE_S = 6.0
+LEGEND_PT = 9
+
+NO_GENERATOR = "no generator in the conventional damper"
+RE_BY_CONTROLLER = "the controller sets Re to follow the target law; choose fixed_re to set it"
 
 
 def _slider(kind, value, lo, hi, step, description, unit):
     cls = W.FloatSlider if kind == "float" else W.IntSlider
     return cls(value=value, min=lo, max=hi, step=step, description=description, continuous_update=False,
-               readout_format=".3g", style={"description_width": "120px"}, layout=W.Layout(width="400px"),
+               readout_format=".3g", style={"description_width": "110px"}, layout=W.Layout(width="360px"),
                tooltip=unit)
 
 
@@ -49,7 +69,7 @@ def road_by_choice(choice: str, road_factor: float, length_m: float):
         base = offroad_road(length_m=length_m)
     else:
         base = iso8608_road(choice[-1], length_m=length_m, seed=1)
-    return base.with_(road_factor=base.road_factor * road_factor)
+    return base.scaled(road_factor)
 
 
 def damper_by_choice(choice: str, re_ohm: float):
@@ -68,12 +88,45 @@ def road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road, 
     }
 
 
-def road_run(v: dict):
-    """(generator, damper, 60 s run) for the control values ``v`` of a random-road panel."""
+def road_case(v: dict):
+    """(generator, damper, road, prepared 60 s case) for the control values ``v`` of a random-road panel."""
     g = thesis_generator(flux_density_t=v["flux_density_t"])
     d = damper_by_choice(v["damper"], v["re_ohm"])
     road = road_by_choice(v["road"], v["road_factor"], length_m=max(1000.0, RUN_S * v["speed_kmh"] / 3.6 + 1.0))
-    return g, d, simulate(road, d, v["speed_kmh"], RUN_S, generator=g)
+    return g, d, road, prepare_case(road, d, v["speed_kmh"], RUN_S, generator=g, record_dt_s=RECORD_DT_S)
+
+
+def run_together(cases: list) -> list:
+    """Run prepared cases in one parallel batch (both cores); a :class:`Run` for each, in order."""
+    runs = [None] * len(cases)
+    for idx, rec, status in run_cases(cases):
+        if status >= 0:
+            raise SimulationError(divergence_message(cases[idx], status))
+        runs[idx] = Run(cases[idx], rec)
+    return runs
+
+
+def road_run(v: dict):
+    """(generator, damper, road, 60 s run) for the control values ``v`` of a random-road panel."""
+    g, d, road, case = road_case(v)
+    return g, d, road, run_together([case])[0]
+
+
+def settings_text(v: dict) -> str:
+    """One line naming every control value, for titles and the snapshot caption."""
+    parts = []
+    for k, x in v.items():
+        if k == "speed_kmh":
+            parts.append(f"{x:g} km/h")
+        elif k == "re_ohm":
+            parts.append(f"Re {x:g} ohm")
+        elif k == "flux_density_t":
+            parts.append(f"B {x:g} T")
+        elif k == "road_factor":
+            parts.append(f"road factor {x:g}")
+        else:
+            parts.append(str(x).replace("_", " "))
+    return ", ".join(parts)
 
 
 class Panel:
@@ -87,19 +140,29 @@ class Panel:
         self.canvas = FigureCanvasAgg(self.figure)
         self.image = W.Image(format="png", layout=W.Layout(max_width="820px"))
         self.status = W.HTML()
+        self.notes = {k: W.HTML(layout=W.Layout(width="330px")) for k in self.controls}
         self.result = {}
         self.last_update_s = float("nan")
         self._artists = None
         for c in self.controls.values():
             c.observe(self._on_change, names="value")
-        ctl = list(self.controls.values())
-        half = (len(ctl) + 1) // 2
-        columns = W.HBox([W.VBox(ctl[:half]), W.VBox(ctl[half:])])
+        rows = [W.HBox([c, self.notes[k]]) for k, c in self.controls.items()]
+        half = (len(rows) + 1) // 2
+        columns = W.HBox([W.VBox(rows[:half]), W.VBox(rows[half:])])
         self.widget = W.VBox([W.HTML(f"<b>{self.title}</b>"), columns, self.status, self.image])
         self.update()
+        self.first_state = (self.values(), self.image.value)
 
     def make_controls(self, **values) -> dict:
         raise NotImplementedError
+
+    def inactive(self, v: dict) -> dict:
+        """{control name: why it cannot act} for the control values ``v``; those are disabled."""
+        return {}
+
+    def hints(self, v: dict) -> dict:
+        """{control name: a note on when it acts}, shown beside enabled controls."""
+        return {}
 
     def compute(self, v: dict) -> dict:
         raise NotImplementedError
@@ -113,15 +176,27 @@ class Panel:
     def _on_change(self, _change):
         self.update()
 
+    def _apply_states(self, v: dict) -> None:
+        off, hint = self.inactive(v), self.hints(v)
+        for k, c in self.controls.items():
+            c.disabled = k in off
+            text = off.get(k) or hint.get(k, "")
+            style = "color:#a33" if k in off else "color:#555"
+            self.notes[k].value = f"<span style='font-size:11px;{style}'>{html.escape(text)}</span>" if text else ""
+
     def update(self) -> dict:
         """Recompute for the current control values and redraw in place. Returns the result."""
         t0 = time.perf_counter()
+        v = self.values()
+        self._apply_states(v)
         try:
-            self.result = self.compute(self.values())
+            self.result = self.compute(v)
             self.draw(self.result)
+            self.figure.suptitle(settings_text({k: x for k, x in v.items() if k not in self.inactive(v)}),
+                                 fontsize=9, color="0.35", y=0.995)
             self.status.value = self.result.get("summary", "")
         except Exception as exc:  # shown next to the controls; the previous figure stays
-            self.status.value = f"<span style='color:#b00'>{type(exc).__name__}: {exc}</span>"
+            self.status.value = f"<span style='color:#b00'>{type(exc).__name__}: {html.escape(str(exc))}</span>"
             raise
         finally:
             buf = io.BytesIO()
@@ -130,29 +205,45 @@ class Panel:
             self.last_update_s = time.perf_counter() - t0
         return self.result
 
-    def _ipython_display_(self):
-        from IPython.display import display
+    def snapshot_html(self) -> str:
+        """The panel's first state as static HTML: what a reader without a kernel sees."""
+        v, png = self.first_state
+        b64 = base64.b64encode(png).decode("ascii")
+        return (f"<div class='regen-panel-snapshot'><p><b>{html.escape(self.title)}</b> &mdash; static snapshot of "
+                f"the panel's first state ({html.escape(settings_text(v))}). The sliders are live in JupyterLab: "
+                f"run this notebook there to move them.</p>"
+                f"<img alt='{html.escape(self.title)}' src='data:image/png;base64,{b64}'/></div>")
 
-        display(self.widget)
+    def _repr_mimebundle_(self, include=None, exclude=None):
+        # JupyterLab renders the live widget; nbconvert, which has no widget state, falls back to the
+        # snapshot in text/html
+        bundle = self.widget._repr_mimebundle_(include=include, exclude=exclude) or {}
+        bundle["text/html"] = self.snapshot_html()
+        bundle["text/plain"] = f"{type(self).__name__}: {settings_text(self.first_state[0])} (live in JupyterLab)"
+        return bundle
 
 
 class ForceVelocityPanel(Panel):
-    """Chapter 2: the damper law F(Zdot) and the Re needed in shunt and in charging, for B and Re."""
+    """Chapter 2: the damper law F(Zdot), the Re needed by mode, and where a road puts Zdot.
 
-    title = "F-v characteristic and required Re"
+    B and Re act on the curves; speed, road factor and road act on the distribution of Zdot that a
+    60 s run of the target-law damper produces, and so on the share of time charging is possible.
+    """
 
-    def make_controls(self, flux_density_t=1.37, re_ohm=40.0, damper="continuous_asymmetric"):
-        return {
-            "flux_density_t": _slider("float", flux_density_t, 0.3, 2.0, 0.01, "B (T)", "T"),
-            "re_ohm": _slider("float", re_ohm, 0.0, 300.0, 1.0, "Re, fixed (ohm)", "ohm"),
-            "damper": W.Dropdown(options=[d for d in DAMPER_CHOICES if d != "conventional"], value=damper,
-                                 description="target law"),
-        }
+    title = "F-v characteristic, required Re and the road's operating points"
+
+    def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
+                      damper="continuous_asymmetric", road="city (stand-in)"):
+        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road,
+                             [d for d in DAMPER_CHOICES if d != "conventional"])
+
+    def hints(self, v):
+        return {"re_ohm": "dashed curve: the fixed-Re damper at this Re",
+                "speed_kmh": "acts on the histogram of Zdot (60 s run)",
+                "road_factor": "acts on the histogram of Zdot (60 s run)"}
 
     def compute(self, v):
-        from .parameters import thesis_circuit
-
-        g = thesis_generator(flux_density_t=v["flux_density_t"])
+        g, d, _road, run = road_run(v)
         c = thesis_circuit()
         z = np.linspace(-1.0, 1.0, 801)
         law = D.damper("continuous_asymmetric" if v["damper"] == "fixed_re" else v["damper"]).law
@@ -161,37 +252,50 @@ class ForceVelocityPanel(Panel):
         f_fixed = np.where(np.abs(k * z) > c.threshold_v,
                            np.sign(z) * k * (np.abs(k * z) - c.threshold_v) / (rc + v["re_ohm"] + rb),
                            k * k * z / (rc + v["re_ohm"]))
-        zth = c.threshold_v / k
+        zth = charging_threshold_mps(g, c)
+        zd = run.cols["zdot_mps"][run.t >= 2.0]
+        above = float(np.mean(np.abs(zd) > zth))
         return {"z": z, "target": law.force(z), "fixed": f_fixed, "re_shunt": re_sh, "re_charging": re_ch,
-                "threshold_mps": zth, "k": k,
-                "summary": f"k = {k:.1f} V s/m; charging above |Zdot| = {zth:.4f} m/s; "
-                           f"short-circuit damping k^2/Rc = {k * k / rc:.0f} N s/m"}
+                "threshold_mps": zth, "k": k, "zdot": zd, "above_threshold": above,
+                "summary": f"k = {k:.1f} V s/m; charging possible above |Zdot| = {zth:.4f} m/s, "
+                           f"which the road reaches {100 * above:.1f} % of the time; short-circuit damping "
+                           f"k&sup2;/Rc = {k * k / rc:.0f} N s/m"}
 
     def draw(self, r):
         if self._artists is None:
             a1, a2 = self.figure.subplots(1, 2)
+            a1h = a1.twinx()
             self._artists = {
                 "target": a1.plot([], [], label="target law")[0],
                 "fixed": a1.plot([], [], "--", label="fixed Re (thesis switch rule)")[0],
                 "sh": a2.plot([], [], label="shunt (A-C)")[0],
                 "ch": a2.plot([], [], label="charging (A-B)")[0],
-                "ax": (a1, a2),
+                "th": [a.axvline(0, color="tab:green", ls=":", lw=1) for a in (a1, a1, a2, a2)],
+                "ax": (a1, a2), "hist": a1h,
+                "stairs": a1h.stairs(np.zeros(80), np.linspace(-1.0, 1.0, 81), fill=True, color="0.6", alpha=0.35),
             }
             a1.set_xlabel("relative velocity $\\dot Z$ (m/s)")
             a1.set_ylabel("damper force (N)")
-            a1.set_title("Figs. 2.2/2.8/2.9: F-v")
+            a1.set_title("Figs. 2.2/2.8/2.9: F-v, and Zdot on the road")
+            a1h.set_ylabel("share of time (grey)")
+            a1h.set_yticks([])
             a2.set_xlabel("relative velocity $\\dot Z$ (m/s)")
             a2.set_ylabel("required $R_e$ ($\\Omega$)")
             a2.set_title("Re needed by mode (2.4.21)/(2.4.23)")
             for a in (a1, a2):
                 a.grid(alpha=0.3)
-                a.legend(fontsize=8)
-            self.figure.tight_layout()
+                a.legend(fontsize=LEGEND_PT, loc="upper left")
+            self.figure.tight_layout(rect=(0, 0, 1, 0.95))
         art = self._artists
         art["target"].set_data(r["z"], r["target"])
         art["fixed"].set_data(r["z"], r["fixed"])
         art["sh"].set_data(r["z"], r["re_shunt"])
         art["ch"].set_data(r["z"], r["re_charging"])
+        for line, x in zip(art["th"], (r["threshold_mps"], -r["threshold_mps"]) * 2):
+            line.set_xdata([x, x])
+        counts, _ = np.histogram(np.clip(r["zdot"], -1.0, 1.0), bins=np.linspace(-1.0, 1.0, 81))
+        art["stairs"].set_data(counts / max(1, counts.sum()))
+        art["hist"].set_ylim(0, 1.1 * max(counts.max(), 1) / max(1, counts.sum()))
         for a in art["ax"]:
             a.relim()
             a.autoscale_view()
@@ -199,22 +303,53 @@ class ForceVelocityPanel(Panel):
 
 
 class RidePanel(Panel):
-    """Chapter 3: RMS and PSD of the sprung acceleration, DLC, and the sine transmissibility."""
+    """Chapter 3: RMS and PSD of the sprung acceleration, DLC, and the sine transmissibility.
+
+    The transmissibility depends only on the damper, Re and B, so it is recomputed only when one
+    of those changes; speed, road and road factor redo the 60 s road run alone.
+    """
 
     title = "Ride and tyre load at the chosen settings"
 
     def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
                       damper="continuous_asymmetric", road="city (stand-in)"):
+        self._sine_cache = {}
         return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road, DAMPER_CHOICES)
 
+    def inactive(self, v):
+        off = {}
+        if v["damper"] != "fixed_re":
+            off["re_ohm"] = RE_BY_CONTROLLER
+        if v["damper"] == "conventional":
+            off["flux_density_t"] = NO_GENERATOR
+        return off
+
+    def hints(self, v):
+        if v["damper"] not in ("conventional", "fixed_re"):
+            return {"flux_density_t": "acts on the ride only where the target force is out of the generator's reach"}
+        return {}
+
     def compute(self, v):
-        g, d, run = road_run(v)
+        g, d, road, case = road_case(v)
+        # the transmissibility depends on the damper, Re and B only: kept, and otherwise run in the same
+        # parallel batch as the road case
+        key = (v["damper"], v["re_ohm"] if v["damper"] == "fixed_re" else None, v["flux_density_t"])
+        sines = [] if key in self._sine_cache else sine_cases(PANEL_SINE_FREQS_HZ, 0.01, d, generator=g,
+                                                              min_duration_s=PANEL_SINE_SETTLE_S,
+                                                              settle_s=PANEL_SINE_SETTLE_S)
+        run, *sine_runs = run_together([case] + sines)
+        if sine_runs:
+            if len(self._sine_cache) > 32:
+                self._sine_cache.clear()
+            self._sine_cache[key] = pd.DataFrame([sine_metrics(r) for r in sine_runs],
+                                                 index=pd.Index(PANEL_SINE_FREQS_HZ, name="freq_hz"))
+        sw = self._sine_cache[key]
         m = run.metrics()
         psd = road_psds(run)
-        sw = sine_sweep(np.linspace(0.5, 15.0, 30), 0.01, d, generator=g)
-        return {"metrics": m, "psd": psd, "sine": sw,
+        track = f", force within {100 * m['tracking_rel']:.1f} % RMS of its target" if "tracking_rel" in m else ""
+        return {"metrics": m, "psd": psd, "sine": sw, "band_hz": road.band_hz(v["speed_kmh"]),
                 "summary": (f"RMS accel {m['rms_acc_mps2']:.3f} m/s&sup2; (Wk {m['wk_rms_acc_mps2']:.3f}), "
-                            f"DLC {m['dlc']:.4f}, lift-off {100 * m['liftoff_fraction']:.2f} %")}
+                            f"DLC {m['dlc']:.4f}, lift-off {100 * m['liftoff_fraction']:.2f} %{track}")}
 
     def draw(self, r):
         if self._artists is None:
@@ -227,19 +362,22 @@ class RidePanel(Panel):
             a2.set_xlabel("frequency (Hz)")
             a2.set_ylabel("transmissibility (-)")
             a2.set_title("Figs. 3.1/3.6: sine 0.01 m")
-            a2.legend(fontsize=8)
+            a2.legend(fontsize=LEGEND_PT)
             for a in (a1, a2):
-                a.grid(alpha=0.3, which="both")
-            self.figure.tight_layout()
+                a.grid(alpha=0.3)
+            a1.minorticks_off()  # minor log ticks are a third of the drawing time
+            self.figure.tight_layout(rect=(0, 0, 1, 0.95))
         art = self._artists
         psd = r["psd"]
-        sel = (psd.index > 0.1) & (psd.index < 50)
+        lo, hi = max(0.1, r["band_hz"][0]), min(30.0, r["band_hz"][1])
+        sel = (psd.index >= lo) & (psd.index <= hi)
         art["psd"].set_data(psd.index[sel], psd["psd_acc_m2s4_per_hz"][sel])
         art["acc"].set_data(r["sine"].index, r["sine"]["acc_trans"])
         art["rel"].set_data(r["sine"].index, r["sine"]["rel_trans"])
         for a in art["ax"]:
             a.relim()
             a.autoscale_view()
+        art["ax"][0].set_xlim(lo, hi)
 
 
 class EnergyPanel(Panel):
@@ -252,8 +390,11 @@ class EnergyPanel(Panel):
         return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road,
                              [d for d in DAMPER_CHOICES if d != "conventional"])
 
+    def inactive(self, v):
+        return {} if v["damper"] == "fixed_re" else {"re_ohm": RE_BY_CONTROLLER}
+
     def compute(self, v):
-        _g, _d, run = road_run(v)
+        _g, _d, _road, run = road_run(v)
         m = run.metrics()
         return {"metrics": m,
                 "summary": (f"mean POG {m['mean_pog_w']:.2f} W, POB {m['mean_pob_w']:.2f} W, efficiency "
@@ -272,14 +413,14 @@ class EnergyPanel(Panel):
             bars = a1.bar([lab for _, lab, _ in self.PARTS], vals, color=[c for _, _, c in self.PARTS])
             a1.set_ylabel("mean power (W)")
             a1.set_title("Figs. 4.1-4.2: power split (mean)")
-            a1.tick_params(axis="x", labelsize=8, rotation=15)
+            a1.tick_params(axis="x", labelsize=9, rotation=15)
             eff = a2.bar(["mean POB/POG", "RMS POB/RMS POG"], [0, 0], color=["tab:blue", "tab:orange"])
             a2.set_ylabel("efficiency (-)")
             a2.set_ylim(0, 1)
             a2.set_title("Figs. 4.5/4.10: efficiency")
             for a in (a1, a2):
                 a.grid(alpha=0.3, axis="y")
-            self.figure.tight_layout()
+            self.figure.tight_layout(rect=(0, 0, 1, 0.95))
             self._artists = {"bars": bars, "eff": eff, "ax": (a1, a2)}
         for b, v in zip(self._artists["bars"], vals):
             b.set_height(v)
