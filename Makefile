@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: run report test bench lab venv clean
+.PHONY: run test bench lab strip venv clean
 
 $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,10 +17,10 @@ $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pypr
 venv: $(STAMP)
 
 run: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m regen_suspension.batch --out $(OUT)
+	$(BIN)/python -m regen_suspension.batch --out $(OUT)
 
-report: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m regen_suspension.report --out $(OUT)
+strip: $(STAMP)
+	$(BIN)/python -m regen_suspension.batch --strip
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest

@@ -1,6 +1,11 @@
-"""The papermill wrapper and the slider panels (without a browser)."""
+"""The papermill wrapper, the committed notebooks and the slider panels (without a browser)."""
+import json
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
+import nbformat
 import numpy as np
 import pytest
 
@@ -8,47 +13,160 @@ from regen_suspension import batch
 from regen_suspension import widgets as RW
 
 NB = Path(__file__).resolve().parents[1] / "notebooks"
-EXPECTED = {"speed_kmh", "re_ohm", "flux_density_t", "road_factor", "seed", "out_dir"}
+EXPECTED = {"speed_kmh", "re_ohm", "flux_density_t", "road_factor", "seed", "out_dir", "figure_formats"}
 
 
 @pytest.mark.parametrize("name", batch.CHAPTERS)
 def test_every_chapter_has_the_parameters_cell(name):
     params = batch.notebook_parameters(NB / f"{name}.ipynb")
     assert set(params) == EXPECTED
-    assert isinstance(params["speed_kmh"], float) and isinstance(params["out_dir"], str)
+    assert isinstance(params["speed_kmh"], float) and params["out_dir"] == ""
+
+
+def test_papermill_reads_every_parameter_line():
+    # papermill parses the parameters cell itself (for `papermill --help-notebook`); a quote in a
+    # comment made it drop a line with a warning
+    from papermill.inspection import _infer_parameters
+    from papermill.iorw import load_notebook_node
+
+    for name in batch.CHAPTERS:
+        found = {p.name for p in _infer_parameters(load_notebook_node(str(NB / f"{name}.ipynb")))}
+        assert found == EXPECTED, name
 
 
 def test_misspelt_parameter_is_an_error(tmp_path):
     with pytest.raises(batch.ParameterNameError, match=r"unknown parameter\(s\) \['speed_kph'\]"):
         batch.execute(NB / "04_energy_regeneration.ipynb", tmp_path / "out.ipynb", {"speed_kph": 60})
+    assert not (tmp_path / "out.ipynb").exists()
 
 
-def test_committed_notebooks_hold_no_figures():
-    import nbformat
+BAD_VALUES = [
+    ("speed_kmh", "-5", ["speed_kmh", "-5", "> 0"]),
+    ("speed_kmh", "fast", ["speed_kmh", "'fast'", "number"]),
+    ("speed_kmh", "400", ["400", "max_input_hz"]),
+    ("seed", "2.5", ["seed", "2.5", "integer"]),
+    ("flux_density_t", "0", ["flux_density_t", "0", "> 0"]),
+    ("road_factor", "-1", ["road_factor", "-1", "> 0"]),
+    ("re_ohm", "-3", ["re_ohm", "-3", ">= 0"]),
+    ("figure_formats", "png,jpg", ["figure_formats", "jpg", "png, svg, pdf"]),
+]
 
-    for name in batch.CHAPTERS:
-        nb = nbformat.read(str(NB / f"{name}.ipynb"), as_version=4)
-        for cell in nb.cells:
-            if cell.cell_type != "code":
-                continue
-            for out in cell.get("outputs", []):
-                assert out["output_type"] == "stream", f"{name}: only checked text outputs are committed"
-                assert cell.source.startswith(batch.CHECK_MARK)
+
+@pytest.mark.parametrize("name, value, words", BAD_VALUES, ids=[f"{n}={v}" for n, v, _ in BAD_VALUES])
+def test_bad_value_fails_in_one_line_before_any_kernel(tmp_path, name, value, words):
+    proc = subprocess.run([sys.executable, "-m", "regen_suspension.batch", "--out", str(tmp_path), "-p", name, value],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not any(tmp_path.iterdir()), "nothing may be written before the values are checked"
 
 
-# a control that must change each panel's picture (B does not move the feasible controller's ride:
-# the force tracks its target whatever k is)
-@pytest.mark.parametrize("cls, control, value", [(RW.ForceVelocityPanel, "flux_density_t", 0.9),
-                                                  (RW.RidePanel, "speed_kmh", 30.0),
-                                                  (RW.EnergyPanel, "re_ohm", 90.0)])
-def test_panel_sliders_release_only_and_recompute_on_change(cls, control, value):
+def test_a_failing_notebook_keeps_its_executed_notebook_and_no_partial_figures(tmp_path, monkeypatch):
+    """A notebook that saves a figure and then fails: its executed notebook and HTML stay, its figure
+    does not land, and the previous good set of that notebook is left as it was."""
+    src = tmp_path / "nbs"
+    src.mkdir()
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    params = nbformat.v4.new_code_cell('out_dir = ""\nfail = False')
+    params.metadata["tags"] = ["parameters"]
+    nb.cells = [params, nbformat.v4.new_code_cell(
+        "from pathlib import Path\n(Path(out_dir) / 'figures').mkdir(parents=True, exist_ok=True)\n"
+        "(Path(out_dir) / 'figures' / 'one.png').write_bytes(b'png')\nassert not fail, 'this case fails'")]
+    nbformat.write(nb, str(src / "toy.ipynb"))
+    monkeypatch.setattr(batch, "NOTEBOOK_DIR", src)
+    out = tmp_path / "out"
+    ok, msg = batch.run_chapter("toy", out, {})
+    assert ok and (out / "figures" / "one.png").read_bytes() == b"png"
+    (out / "figures" / "one.png").write_bytes(b"good")  # the good set of the first run
+    ok, msg = batch.run_chapter("toy", out, {"fail": True})
+    assert not ok and "FAILED" in msg and "this case fails" in msg
+    assert (out / "toy.ipynb").is_file() and "this case fails" in (out / "toy.html").read_text()
+    assert (out / "figures" / "one.png").read_bytes() == b"good"
+    assert not (out / ".staging" / "toy").exists()
+
+
+@pytest.mark.parametrize("name", batch.CHAPTERS)
+def test_committed_notebooks_hold_only_their_checked_outputs(name):
+    assert batch.committed_state_problems(NB / f"{name}.ipynb") == []
+
+
+def test_strip_restores_the_committed_state(tmp_path):
+    ref = NB / "04_energy_regeneration.ipynb"
+    work = tmp_path / ref.name
+    shutil.copy(ref, work)
+    nb = nbformat.read(str(work), as_version=4)
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}
+    for i, cell in enumerate(nb.cells):  # as a JupyterLab session saves it: every output, every count
+        if cell.cell_type == "code":
+            cell.execution_count = i
+            cell.outputs = [nbformat.v4.new_output("display_data", data={"image/png": "iVBORw0KGgo=", "text/plain": "x"}),
+                            nbformat.v4.new_output("stream", name="stdout", text="other run\n")]
+    nbformat.write(nb, str(work))
+    assert len(batch.committed_state_problems(work)) > 10
+    n = batch.strip(work, reference=ref)
+    assert batch.committed_state_problems(work) == []
+    assert n == sum(c.source.startswith(batch.CHECK_MARK) for c in nbformat.read(str(ref), 4).cells if c.cell_type == "code")
+    restored, original = nbformat.read(str(work), 4), nbformat.read(str(ref), 4)
+    assert [c.get("outputs") for c in restored.cells] == [c.get("outputs") for c in original.cells]
+
+
+# --------------------------------------------------------------- panels
+
+PANELS = (RW.ForceVelocityPanel, RW.RidePanel, RW.EnergyPanel)
+
+
+def _far_value(slider):
+    return slider.min if abs(slider.value - slider.min) > abs(slider.value - slider.max) else slider.max
+
+
+@pytest.mark.parametrize("cls", PANELS)
+@pytest.mark.parametrize("damper", ["continuous_asymmetric", "fixed_re", "conventional"])
+def test_every_enabled_slider_changes_the_panel_and_a_disabled_one_says_why(cls, damper):
+    probe = cls()
+    if damper not in probe.controls["damper"].options:
+        pytest.skip(f"{cls.__name__} has no {damper} choice")
+    panel = cls(damper=damper)
+    sliders = {k: c for k, c in panel.controls.items() if hasattr(c, "continuous_update")}
+    assert {"speed_kmh", "re_ohm", "flux_density_t", "road_factor"} <= set(sliders)
+    assert all(c.continuous_update is False for c in sliders.values())
+    for key, s in sliders.items():
+        if s.disabled:
+            assert len(panel.notes[key].value) > 20, f"{key} is disabled without a reason"
+            continue
+        img, before = panel.image.value, panel.result
+        old = s.value
+        s.value = _far_value(s)
+        assert panel.result is not before and panel.image.value != img, f"{cls.__name__}, {damper}: {key} changed nothing"
+        assert panel.image.value[:8] == b"\x89PNG\r\n\x1a\n"
+        s.value = old
+    # Re acts only on the fixed-Re damper, B on no conventional damper
+    assert sliders["re_ohm"].disabled == (damper != "fixed_re" and cls is not RW.ForceVelocityPanel)
+    assert sliders["flux_density_t"].disabled == (damper == "conventional")
+
+
+def test_switching_the_damper_enables_and_disables_re_with_the_reason():
+    panel = RW.EnergyPanel(damper="continuous_asymmetric")
+    assert panel.controls["re_ohm"].disabled and "controller sets Re" in panel.notes["re_ohm"].value
+    panel.controls["damper"].value = "fixed_re"
+    assert not panel.controls["re_ohm"].disabled and panel.notes["re_ohm"].value == ""
+
+
+@pytest.mark.parametrize("cls", PANELS)
+def test_panel_shows_a_snapshot_where_no_widget_can_render(cls):
     panel = cls()
-    sliders = [c for c in panel.controls.values() if hasattr(c, "continuous_update")]
-    assert sliders and all(c.continuous_update is False for c in sliders)
-    before_img, before = panel.image.value, panel.result
-    panel.controls[control].value = value
-    assert panel.result is not before and panel.image.value != before_img
-    assert panel.image.value[:8] == b"\x89PNG\r\n\x1a\n"
+    first = panel.image.value
+    panel.controls["speed_kmh"].value = 30.0
+    bundle = panel._repr_mimebundle_()
+    assert "application/vnd.jupyter.widget-view+json" in bundle  # the live widget in JupyterLab
+    html = bundle["text/html"]
+    assert "static snapshot" in html and "live in JupyterLab" in html and html.count("<img") == 1
+    import base64
+
+    assert base64.b64encode(first).decode() in html  # the first state, not the current one
 
 
 def test_energy_panel_numbers_follow_the_controls():
@@ -60,3 +178,16 @@ def test_energy_panel_numbers_follow_the_controls():
     total = sum(panel.result["metrics"][k] for k in ("mean_por_w", "mean_pdiode_w", "mean_prb_w", "mean_pob_w"))
     assert total == pytest.approx(panel.result["metrics"]["mean_pog_w"], rel=1e-9)
     assert np.isfinite(panel.last_update_s)
+
+
+def test_ride_panel_transmissibility_matches_the_sweep_it_stands_for():
+    # the panel's sine transmissibility (6 s settling, one batch with the road case) against the
+    # library sweep (12 s settling): 5e-3 relative, since 6 s leaves 0.33 % of the slowest transient
+    # (measured; it decays with ~1.7 s) at 8-10 Hz, where the transmissibility is ~0.1
+    from regen_suspension import sine_sweep
+
+    for damper in ("conventional", "continuous_symmetric"):
+        panel = RW.RidePanel(damper=damper)
+        ref = sine_sweep(RW.PANEL_SINE_FREQS_HZ, 0.01, damper)
+        assert np.allclose(panel.result["sine"]["acc_trans"], ref["acc_trans"], rtol=5e-3)
+        assert not np.allclose(panel.result["sine"]["acc_trans"], ref["acc_trans"], rtol=1e-5)  # it is not the sweep

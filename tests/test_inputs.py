@@ -1,6 +1,7 @@
 """Bad input gets a clear error: the parameter, the value and what is allowed."""
 import math
 
+import numpy as np
 import pytest
 
 import regen_suspension as rs
@@ -42,3 +43,61 @@ def test_bad_input_names_parameter_value_and_allowed(make, words):
     msg = str(exc.value)
     for w in words:
         assert w in msg, f"{w!r} missing from: {msg}"
+
+
+def test_absurd_input_frequency_fails_at_once_and_small():
+    # a 1 MHz sine once ran for a minute and took 22 GB; now it is refused before anything is allocated
+    import tracemalloc
+
+    tracemalloc.start()
+    with pytest.raises(rs.ParameterError) as exc:
+        rs.simulate(rs.SineRoad(0.01, 1e6), rs.conventional())
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert "1e+06 Hz" in str(exc.value) and "max_input_hz = 500" in str(exc.value)
+    assert peak < 50e6  # bytes; nothing of the case's size (22 GB) was allocated
+
+
+def test_a_case_too_large_for_memory_is_refused_with_the_numbers():
+    import tracemalloc
+
+    tracemalloc.start()
+    with pytest.raises(rs.ParameterError) as exc:
+        rs.simulate(rs.SineRoad(0.01, 1.0), rs.conventional(), duration_s=1e6)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    msg = str(exc.value)
+    assert "max_memory_mb = 2000" in msg and "1,000,000,000 steps" in msg and "MB" in msg
+    assert peak < 50e6
+    # the limit is a parameter of the call: the same case recorded sparsely fits
+    run = rs.simulate(rs.SineRoad(0.01, 1.0), rs.conventional(), duration_s=30.0, max_memory_mb=5.0, stride=10)
+    assert run.t[-1] == pytest.approx(30.0)
+    with pytest.raises(rs.ParameterError, match="max_memory_mb = 1"):
+        rs.simulate(rs.SineRoad(0.01, 1.0), rs.conventional(), duration_s=30.0, max_memory_mb=1.0)
+
+
+def test_a_fast_random_road_is_refused_by_its_band_edge():
+    # 10 cycles/m at 200 km/h is 555.6 Hz
+    with pytest.raises(rs.ParameterError, match="555.6 Hz"):
+        rs.simulate(rs.city_road(), rs.conventional(), 200.0)
+    assert rs.simulate(rs.city_road(length_m=400.0), rs.conventional(), 180.0, 5.0).t[-1] == pytest.approx(5.0, abs=1e-3)
+
+
+def test_parameter_factories_take_field_changes_alike():
+    assert rs.thesis_vehicle(ms_kg=300.0).ms_kg == 300.0
+    assert rs.thesis_generator(flux_density_t=0.8).flux_density_t == 0.8
+    assert rs.thesis_circuit(battery_voltage_v=12.0).battery_voltage_v == 12.0
+    for make, bad in ((rs.thesis_vehicle, "ms"), (rs.thesis_generator, "b_t"), (rs.thesis_circuit, "eb")):
+        with pytest.raises(rs.ParameterError, match=rf"unknown parameter\(s\) \['{bad}'\]; the fields are"):
+            make(**{bad: 1.0})
+    with pytest.raises(rs.ParameterError, match="ms_kg"):
+        rs.thesis_vehicle(ms_kg=-1.0)
+
+
+def test_make_rhs_checks_the_state_length():
+    f = rs.make_rhs(rs.pack_params(damper=rs.conventional()), *rs.SineRoad(0.01, 1.0).functions())
+    with pytest.raises(rs.ParameterError, match=r"y has 4 entries: the state is 5 entries, \[xs_m, vs_mps, xu_m, vu_mps, i_a\]"):
+        f(0.0, [0.0, 0.0, 0.0, 0.0])
+    assert len(f(0.0, [0.0] * 5)) == 5
+    with pytest.raises(rs.ParameterError, match="pack_params"):
+        rs.make_rhs(np.zeros(3), *rs.SineRoad(0.01, 1.0).functions())

@@ -106,6 +106,8 @@ BAD_FILES = [
     ("distance,elevation\n" + "\n".join(f"{i},0" for i in range(10)), "no known unit"),
     ("distance_m,elevation_m,extra\n0,0,0\n", "header must have 2 columns"),
     ("distance_m,elevation_m\n0,0\n1,1\n", "at least 8 points"),
+    # a short file in the wrong order: the order is what is wrong, not the length
+    ("distance_m,elevation_m\n2,0\n1,0\n0,0\n", r"row 3: distance must increase strictly \(2 then 1 m\)"),
     ("distance_m,elevation_m\n" + "\n".join(f"{i},{'nan' if i == 4 else 0}" for i in range(10)), "must be finite"),
     ("distance_m,elevation_m\n0,0,1\n", "expected 2 values"),
 ]

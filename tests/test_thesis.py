@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def studies():
-    return thesis.Studies()
+    return thesis.studies()  # the cached studies the notebooks use (REGEN_RUNS_DIR is a temporary folder)
 
 
 @pytest.fixture(scope="module")
@@ -66,10 +66,8 @@ def test_errata_point_at_existing_tests():
             assert f"def {name}(" in text, f"{eid}: {item} not found"
 
 
-def test_report_prints_the_table(table, capsys):
-    from regen_suspension.report import format_table
-
-    txt = format_table(table)
+def test_format_table_prints_every_row(table):
+    txt = thesis.format_table(table)
     assert txt.count("\n") == len(table)
     assert "pog_offroad_40" in txt and "%" in txt
 

@@ -16,11 +16,12 @@ Public API::
     rs.speed_sweep([10, 20, 30], [rs.city_road(), rs.offroad_road()], ["conventional", "continuous_symmetric"])
     rs.make_rhs(p, xo, vo)   # plain f(t, y) for scipy.integrate.solve_ivp
 """
-from .circuit import charging_threshold_mps, power_split, required_re
+from . import paths
+from .circuit import charging_threshold_mps, fixed_re_force, power_split, required_re
 from .dampers import (DAMPER_NAMES, ContinuousAsymmetricLaw, ContinuousSymmetricLaw, Damper, LinearLaw,
                       PiecewiseLinearLaw, conventional, damper, fixed_re, linear, regenerative)
 from .metrics import road_metrics, road_psds, sine_metrics, weighted_rms, welch_psd, wk_weighting
-from .model import linear_frequency_response, make_rhs, pack_params
+from .model import STATE_LAYOUT, linear_frequency_response, make_rhs, pack_params
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, generator_report,
                          natural_frequencies_hz, thesis_circuit, thesis_generator, thesis_vehicle)
 from .roads import (ISO8608_GD_N0_M3, MeasuredRoad, ProfileError, RandomRoad, SineRoad, city_road, iso8608_road,
@@ -53,5 +54,6 @@ __all__ = [
     "SineRoad", "RandomRoad", "MeasuredRoad", "city_road", "offroad_road", "iso8608_road", "read_profile_csv",
     "ProfileError", "ISO8608_GD_N0_M3",
     "sine_metrics", "road_metrics", "road_psds", "welch_psd", "weighted_rms", "wk_weighting",
-    "power_split", "required_re", "charging_threshold_mps", "CHANNEL_DOCS",
+    "power_split", "required_re", "charging_threshold_mps", "fixed_re_force", "CHANNEL_DOCS", "paths",
+    "STATE_LAYOUT",
 ]

@@ -1,82 +1,378 @@
 """Batch runs of the chapter notebooks with papermill (``make run``).
 
 ``python -m regen_suspension.batch --out runs`` executes every chapter
-notebook with its default parameters (or ``-p name value`` overrides) into
-``runs/``, and writes
+notebook with its default parameters (or ``-p name value`` overrides) and
+writes, under ``--out``:
 
 * the executed notebooks and an HTML export of each (readable without a kernel);
-* every figure, under ``runs/figures/``;
-* one combined ``runs/thesis_comparison.csv``.
+* every figure, under ``figures/``, and every table the notebooks write, as CSV;
+* ``thesis_comparison.csv`` (written by ``05_feasibility_summary``), whose table it prints.
 
-:func:`execute` checks parameter names against the notebook's ``parameters``
-cell first: a misspelt name is an error, not papermill's warning.
+Before any kernel starts, :func:`validate` checks every ``-p`` name against the
+notebook's ``parameters`` cell and every value: its type against the default's,
+its range by building the package's own parameter objects. A bad value stops
+the run in about a second with one line naming the parameter, the value and
+what is allowed.
+
+Each notebook writes its figures and tables into a staging folder; only when
+it finishes are they moved into place (replacing that notebook's previous set,
+listed in ``figures/.<notebook>.json``). A notebook that fails leaves its
+executed notebook and HTML (with the error) and no partial figures.
+
+Plain ``papermill`` runs the notebooks too, but it only warns about a
+misspelt parameter name and checks no value: this wrapper is the safe way.
 """
 from __future__ import annotations
 
 import argparse
 import ast
+import json
+import os
+import shutil
 import sys
 import time
 from pathlib import Path
 
-NOTEBOOK_DIR = Path(__file__).resolve().parents[2] / "notebooks"
+from .paths import notebook_dir
+
+NOTEBOOK_DIR = notebook_dir()
 CHAPTERS = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary")
+CHECK_MARK = "# NBVAL_CHECK_OUTPUT"
 
 
 class ParameterNameError(KeyError):
     """A parameter name that the notebook's parameters cell does not define."""
 
+    def __str__(self):
+        return str(self.args[0]) if self.args else ""
+
 
 def notebook_parameters(path) -> dict:
-    """Names and default values of the notebook's cell tagged ``parameters`` (literals only)."""
-    import nbformat
+    """Names and default values of the notebook's cell tagged ``parameters`` (literals only).
 
-    nb = nbformat.read(str(path), as_version=4)
-    for cell in nb.cells:
-        if cell.cell_type == "code" and "parameters" in cell.metadata.get("tags", []):
+    Reads the notebook as plain JSON: importing nbformat alone takes about 2 s, and this check must
+    answer before any of that.
+    """
+    with open(path, encoding="utf-8") as fh:
+        nb = json.load(fh)
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code" and "parameters" in cell.get("metadata", {}).get("tags", []):
+            src = cell["source"] if isinstance(cell["source"], str) else "".join(cell["source"])
             out = {}
-            for node in ast.parse(cell.source).body:
+            for node in ast.parse(src).body:
                 if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
                     out[node.targets[0].id] = ast.literal_eval(node.value)
             return out
     raise ValueError(f"{path}: no cell tagged 'parameters'")
 
 
-def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bool = True):
-    """Run ``notebook`` with papermill into ``output``; unknown parameter names raise.
+# ----------------------------------------------------------- validation
 
-    Returns the path of the executed notebook.
+
+def _check_speed(v):
+    from .parameters import check_positive
+    from .roads import city_road
+    from .simulation import check_input_frequency
+
+    s = check_positive("speed_kmh", v, "vehicle speed, km/h")
+    check_input_frequency(city_road().max_input_frequency_hz(s / 3.6), f"speed_kmh = {s:g} on the stand-in roads")
+
+
+def _check_formats(v):
+    from .parameters import ParameterError
+    from .paths import check_formats
+
+    try:
+        check_formats(v)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+
+
+def _range_checks() -> dict:
+    """{parameter: check} - each builds the package's own objects, so the limits are the model's."""
+    from .dampers import fixed_re
+    from .parameters import thesis_generator
+    from .roads import city_road
+
+    return {
+        "speed_kmh": _check_speed,
+        "re_ohm": lambda v: fixed_re(v),
+        "flux_density_t": lambda v: thesis_generator(flux_density_t=v),
+        "road_factor": lambda v: city_road().scaled(v),
+        "seed": lambda v: city_road(seed=v),
+        "figure_formats": _check_formats,
+    }
+
+
+def _coerce(name: str, value, default):
+    """``value`` with the type of ``default``; a ParameterError names the parameter otherwise."""
+    from .parameters import ParameterError
+
+    kind = type(default)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind is bool:
+        ok = isinstance(value, bool)
+    elif kind is float:
+        ok, value = number, (float(value) if number else value)
+    elif kind is int:
+        ok = number and float(value).is_integer()
+        value = int(value) if ok else value
+    else:
+        ok = isinstance(value, kind)
+    if not ok:
+        raise ParameterError(f"{name} = {value!r}: must be {'a number' if kind in (int, float) else kind.__name__}"
+                             f"{' (an integer)' if kind is int else ''}, like the default {default!r}")
+    return value
+
+
+def validate(notebook, parameters: dict) -> dict:
+    """Check ``parameters`` for ``notebook`` before anything runs; return them with the defaults' types.
+
+    Raises
+    ------
+    ParameterNameError
+        A name the notebook's parameters cell does not define (the message lists those it does).
+    ParameterError
+        A value of the wrong type, or outside what the model allows (names the value and the limit).
+    """
+    known = notebook_parameters(notebook)
+    unknown = sorted(set(parameters) - set(known))
+    if unknown:
+        raise ParameterNameError(f"{Path(notebook).stem}: unknown parameter(s) {unknown}; "
+                                 f"the parameters cell defines {sorted(known)}")
+    checks = _range_checks()
+    out = {}
+    for name, value in parameters.items():
+        v = _coerce(name, value, known[name])
+        if name in checks:
+            checks[name](v)
+        out[name] = v
+    return out
+
+
+# ------------------------------------------------------------ execution
+
+
+def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bool = True):
+    """Validate, then run ``notebook`` with papermill into ``output``; returns the executed path.
+
+    The HTML export is written next to the executed notebook, also when a cell fails (papermill's
+    error is re-raised after it).
     """
     import papermill as pm
 
-    params = dict(parameters or {})
-    known = notebook_parameters(notebook)
-    unknown = sorted(set(params) - set(known))
-    if unknown:
-        raise ParameterNameError(f"{Path(notebook).name}: unknown parameter(s) {unknown}; "
-                                 f"the parameters cell defines {sorted(known)}")
+    params = validate(notebook, dict(parameters or {}))
     out = Path(output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    pm.execute_notebook(str(notebook), str(out), parameters=params, kernel_name="python3",
-                        cwd=str(cwd or Path(notebook).parent), progress_bar=False)
-    if html:
-        export_html(out)
+    try:
+        pm.execute_notebook(str(notebook), str(out), parameters=params, kernel_name="python3",
+                            cwd=str(cwd or Path(notebook).parent), progress_bar=False)
+    finally:
+        if html and out.is_file():
+            export_html(out)
     return out
 
 
 def export_html(executed) -> Path:
-    """HTML export of an executed notebook, next to it."""
+    """HTML export of an executed notebook, next to it.
+
+    The saved widget state is left out: with it the export would draw the slider panels with
+    JavaScript fetched from a CDN, which a reader offline never sees. Without it every panel falls
+    back to its static snapshot (an ``<img>`` with a line saying the sliders are live in JupyterLab).
+    """
     import nbformat
     from nbconvert import HTMLExporter
 
     nb = nbformat.read(str(executed), as_version=4)
+    nb.metadata.pop("widgets", None)
     body, _ = HTMLExporter().from_notebook_node(nb)
     path = Path(executed).with_suffix(".html")
     path.write_text(body, encoding="utf-8")
     return path
 
 
-CHECK_MARK = "# NBVAL_CHECK_OUTPUT"
+def _manifest(out: Path, name: str) -> Path:
+    return out / "figures" / f".{name}.json"
+
+
+def publish(stage: Path, out: Path, name: str) -> list[str]:
+    """Move a finished notebook's staged outputs into ``out``, replacing that notebook's previous set.
+
+    Figures go to ``out/figures``, tables (CSV) to ``out``. The files of the previous run of the same
+    notebook that this run did not write again are removed, so ``out`` holds one consistent set.
+    """
+    figs = out / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    new = sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*") if p.is_file())
+    man = _manifest(out, name)
+    old = json.loads(man.read_text()) if man.is_file() else []
+    for rel in set(old) - set(new):
+        (out / rel).unlink(missing_ok=True)
+    for rel in new:
+        dest = out / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(stage / rel, dest)
+    man.write_text(json.dumps(new, indent=0))
+    shutil.rmtree(stage, ignore_errors=True)
+    return new
+
+
+def run_chapter(name: str, out: Path, params: dict) -> tuple[bool, str]:
+    """Run one chapter notebook into ``out`` through a staging folder; (ok, message)."""
+    stage = out / ".staging" / name
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir(parents=True)
+    t = time.perf_counter()
+    try:
+        execute(NOTEBOOK_DIR / f"{name}.ipynb", out / f"{name}.ipynb", {**params, "out_dir": str(stage)})
+    except Exception as exc:  # the executed notebook and its HTML keep the traceback; no partial figures
+        shutil.rmtree(stage, ignore_errors=True)
+        first = str(exc).strip().splitlines()
+        why = next((ln for ln in reversed(first) if ln.strip()), type(exc).__name__)
+        return False, f"{name}: FAILED after {time.perf_counter() - t:.1f} s: {why} (see {out / name}.html)"
+    files = publish(stage, out, name)
+    n_fig = sum(1 for f in files if f.startswith("figures/") and f.endswith(".png"))
+    return True, f"{name}: {time.perf_counter() - t:.1f} s, {n_fig} figures -> {out / name}.ipynb, .html"
+
+
+# ------------------------------------------------- what a parameter changes
+
+
+def _signature(cell, out_dir: str) -> list:
+    """The outputs of an executed cell, with what differs between identical runs taken out.
+
+    Removed: widget model ids, object addresses, pandas Styler ids and the run's own output folder.
+    """
+    import re
+
+    def clean(data):
+        text = data if isinstance(data, str) else "".join(data) if isinstance(data, list) else json.dumps(data)
+        text = re.sub(r" at 0x[0-9a-f]+", " at 0x", text)
+        text = re.sub(r"T_[0-9a-f]{5}", "T_", text)
+        return text.replace(str(out_dir), "<out_dir>")
+
+    sig = []
+    for o in cell.get("outputs", []):
+        if o.get("output_type") == "stream":
+            sig.append(("stream", o.get("name"), clean(o.get("text", ""))))
+        elif o.get("output_type") == "error":
+            sig.append(("error", o.get("ename"), clean(o.get("evalue", ""))))
+        else:
+            sig += [(mime, clean(data)) for mime, data in sorted(o.get("data", {}).items())
+                    if mime != "application/vnd.jupyter.widget-view+json"]
+    return sig
+
+
+def first_effect(notebook, name: str, value, baseline, out_dir, baseline_out_dir) -> str | None:
+    """The first output of ``notebook`` that setting parameter ``name`` to ``value`` changes.
+
+    Runs the notebook cell by cell (parameters injected as papermill does, ``out_dir`` set to
+    ``out_dir``) and compares each cell's outputs with the executed ``baseline`` notebook (run with
+    the default parameters and ``out_dir = baseline_out_dir``); stops at the first difference, or
+    at the first figure file of a format the defaults do not write. Returns a one-line description of the change, or None when no
+    output changed: then the parameter does nothing in this notebook.
+    """
+    import nbformat
+    from nbclient import NotebookClient
+    from papermill.parameterize import parameterize_notebook
+
+    params = validate(notebook, {name: value, "out_dir": str(out_dir)})
+    base = nbformat.read(str(baseline), as_version=4)
+    from papermill.execute import prepare_notebook_metadata
+    from papermill.iorw import load_notebook_node
+
+    src = load_notebook_node(str(notebook))  # as papermill reads it (every cell gets a tag list)
+    nb = parameterize_notebook(src, params, kernel_name="python3")
+    prepare_notebook_metadata(nb, str(notebook), str(Path(out_dir) / Path(notebook).name))
+    if len(nb.cells) != len(base.cells):
+        raise ValueError(f"{baseline}: {len(base.cells)} cells, but {notebook} with parameters has {len(nb.cells)}")
+    from .paths import check_formats
+
+    fig_dir = Path(out_dir) / "figures"
+    defaults = notebook_parameters(notebook)  # the baseline ran with the notebook's default formats
+    base_ext = {f".{f}" for f in check_formats(defaults.get("figure_formats", "png"))}
+    client = NotebookClient(nb, kernel_name="python3", timeout=600, allow_errors=True,
+                            resources={"metadata": {"path": str(Path(notebook).parent)}})
+    with client.setup_kernel():
+        for i, (cell, ref) in enumerate(zip(nb.cells, base.cells)):
+            if cell.cell_type != "code":
+                continue
+            client.execute_cell(cell, i)
+            if _signature(cell, out_dir) != _signature(ref, baseline_out_dir):
+                return f"cell {i} ({cell.source.splitlines()[0][:60]!r}) changes"
+            new_ext = {p.suffix for p in fig_dir.glob("*")} - base_ext if fig_dir.is_dir() else set()
+            if new_ext:
+                return f"cell {i} writes {', '.join(sorted(new_ext))} figures"
+    return None
+
+
+# ----------------------------------------------------- committed notebooks
+
+
+def committed_state_problems(notebook) -> list[str]:
+    """What a committed notebook holds beyond its stored checked outputs (empty: it is clean)."""
+    import nbformat
+
+    nb = nbformat.read(str(notebook), as_version=4)
+    problems = []
+    if "widgets" in nb.metadata:
+        problems.append("widget state in the notebook metadata")
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        checked = cell.source.startswith(CHECK_MARK)
+        for o in cell.get("outputs", []):
+            if not (checked and o.get("output_type") == "stream" and o.get("name") == "stdout"):
+                problems.append(f"cell {i}: a {o.get('output_type')} output"
+                                f"{'' if checked else ' in a cell that nbval does not check'}")
+        if not checked and cell.get("execution_count") is not None:
+            problems.append(f"cell {i}: an execution count in a cell that nbval does not check")
+    return problems
+
+
+def _committed_outputs(notebook, reference=None) -> dict:
+    """{source of a checked cell: its outputs and count} in ``reference`` (default: git HEAD's ``notebook``)."""
+    import subprocess
+
+    import nbformat
+
+    if reference is not None:
+        text = Path(reference).read_text(encoding="utf-8")
+    else:
+        path = Path(notebook).resolve()
+        try:
+            rel = path.relative_to(NOTEBOOK_DIR.parent)
+            text = subprocess.run(["git", "-C", str(NOTEBOOK_DIR.parent), "show", f"HEAD:{rel.as_posix()}"],
+                                  capture_output=True, text=True, check=True).stdout
+        except (ValueError, OSError, subprocess.CalledProcessError):
+            return {}
+    nb = nbformat.reads(text, as_version=4)
+    return {c.source: (c.outputs, c.execution_count) for c in nb.cells
+            if c.cell_type == "code" and c.source.startswith(CHECK_MARK)}
+
+
+def strip(notebook, reference=None) -> int:
+    """Restore a notebook's committed state: no outputs but the checked cells' stored ones.
+
+    Keeps every edit to the sources. A checked cell whose source matches the committed one (in git
+    HEAD, or in the ``reference`` notebook file) gets the committed outputs back; an edited checked
+    cell is emptied (``--refresh-checked`` re-creates it). Returns the number of checked cells restored.
+    """
+    import nbformat
+
+    stored = _committed_outputs(notebook, reference)
+    nb = nbformat.read(str(notebook), as_version=4)
+    nb.metadata.pop("widgets", None)
+    n = 0
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        cell.outputs, cell.execution_count = [], None
+        if cell.source in stored:
+            cell.outputs, cell.execution_count = stored[cell.source]
+            n += 1
+    nbformat.write(nb, str(notebook))
+    return n
 
 
 def refresh_checked_outputs(notebook) -> int:
@@ -93,9 +389,10 @@ def refresh_checked_outputs(notebook) -> int:
 
     src = Path(notebook)
     with tempfile.TemporaryDirectory() as d:
-        ran = execute(src, Path(d) / src.name, {"out_dir": str(Path(d) / "figures")}, html=False)
+        ran = execute(src, Path(d) / src.name, {"out_dir": d}, html=False)
         executed = nbformat.read(str(ran), as_version=4)
     nb = nbformat.read(str(src), as_version=4)
+    nb.metadata.pop("widgets", None)
     n = 0
     done_cells = [c for c in executed.cells if "injected-parameters" not in c.metadata.get("tags", [])]
     if len(done_cells) != len(nb.cells):
@@ -113,6 +410,9 @@ def refresh_checked_outputs(notebook) -> int:
     return n
 
 
+# ------------------------------------------------------------------ CLI
+
+
 def _value(text: str):
     try:
         return ast.literal_eval(text)
@@ -122,34 +422,62 @@ def _value(text: str):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="run the chapter notebooks with papermill")
-    ap.add_argument("--out", default="runs")
+    ap.add_argument("--out", default=None, help="output folder (default: the repository's runs/)")
     ap.add_argument("-p", "--parameter", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))
     ap.add_argument("--only", nargs="*", help="chapter notebooks to run (default: all)")
     ap.add_argument("--refresh-checked", action="store_true",
                     help="re-execute the notebooks and store only the outputs of the nbval-checked cells")
+    ap.add_argument("--strip", action="store_true",
+                    help="restore the committed state of the notebooks (outputs a JupyterLab session saved are removed)")
     args = ap.parse_args(argv)
+    names = args.only or list(CHAPTERS)
+    bad = sorted(set(names) - set(CHAPTERS))
+    if bad:
+        print(f"error: --only {bad}: the chapter notebooks are {list(CHAPTERS)}", file=sys.stderr)
+        return 2
+    if args.strip:
+        for name in names:
+            print(f"{name}: committed state restored ({strip(NOTEBOOK_DIR / f'{name}.ipynb')} checked cells kept)")
+        return 0
     if args.refresh_checked:
-        for name in args.only or CHAPTERS:
+        for name in names:
             print(f"{name}: {refresh_checked_outputs(NOTEBOOK_DIR / f'{name}.ipynb')} checked cells stored")
         return 0
-    out = Path(args.out).resolve()
-    figs = out / "figures"
+    from .parameters import ParameterError
+    from .paths import runs_dir
+
+    out = Path(args.out).resolve() if args.out else runs_dir()
     params = {k: _value(v) for k, v in args.parameter}
+    if "out_dir" in params:
+        print("error: out_dir is set by the runner; use --out", file=sys.stderr)
+        return 2
+    try:  # every notebook's parameters, before any kernel starts
+        for name in names:
+            validate(NOTEBOOK_DIR / f"{name}.ipynb", params)
+    except (ParameterNameError, ParameterError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
-    for name in args.only or CHAPTERS:
-        t = time.perf_counter()
-        execute(NOTEBOOK_DIR / f"{name}.ipynb", out / f"{name}.ipynb", {"out_dir": str(figs), **params})
-        print(f"{name}: {time.perf_counter() - t:.1f} s -> {out / name}.ipynb, .html")
-    from .thesis import Studies, comparison_table
+    failed = []
+    for name in names:
+        ok, msg = run_chapter(name, out, params)
+        print(msg, flush=True)
+        if not ok:
+            failed.append(name)
+    shutil.rmtree(out / ".staging", ignore_errors=True)
+    table = out / "thesis_comparison.csv"
+    if "05_feasibility_summary" in names and table.is_file() and "05_feasibility_summary" not in failed:
+        import pandas as pd
 
-    from .report import format_table
+        from .thesis import format_table
 
-    table = comparison_table(Studies())
-    table.to_csv(out / "thesis_comparison.csv")
-    print("\nThesis vs workbook (relative difference = workbook / thesis - 1)")
-    print(format_table(table))
-    n = len(list(figs.glob("*.png")))
-    print(f"{n} figures in {figs}; thesis_comparison.csv written; total {time.perf_counter() - t0:.1f} s")
+        print("\nThesis vs workbook at the thesis's parameters (relative difference = workbook / thesis - 1)")
+        print(format_table(pd.read_csv(table, index_col=0)))
+    n = len(list((out / "figures").glob("*.png")))
+    print(f"\n{n} figures in {out / 'figures'}; total {time.perf_counter() - t0:.1f} s")
+    if failed:
+        print(f"{len(failed)} notebook(s) failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
 
 

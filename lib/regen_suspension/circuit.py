@@ -204,6 +204,19 @@ def required_re(zdot_mps, law, generator, circuit):
     return re_shunt, re_ch
 
 
+def fixed_re_force(zdot_mps, re_ohm: float, generator, circuit):
+    """Quasi-static force (N) of the fixed-Re damper against Zdot (m/s), as an array.
+
+    The thesis's switch rule: shunt ``k^2 Zdot / (Rc + Re)`` while ``|E_in| <= E_ch``, charging
+    ``sign(Zdot) k (|E_in| - E_ch) / (Rc + Re + r_b)`` above it ((2.4.17)-(2.4.19) with Lm/Lc kept).
+    """
+    z = np.asarray(zdot_mps, float)
+    k, rc, rb = generator.motor_constant, generator.coil_resistance_ohm, circuit.battery_resistance_ohm
+    ein = np.abs(k * z)
+    return np.where(ein > circuit.threshold_v, np.sign(z) * k * (ein - circuit.threshold_v) / (rc + re_ohm + rb),
+                    k * k * z / (rc + re_ohm))
+
+
 def charging_threshold_mps(generator, circuit) -> float:
     """Relative speed |Zdot| above which charging can conduct: E_ch / k, m/s."""
     return circuit.threshold_v / generator.motor_constant

@@ -5,6 +5,8 @@
 * :func:`data_dir` - ``data/`` of the repository (``REGEN_DATA_DIR`` overrides).
 * :func:`runs_dir` - ``runs/`` of the repository (``REGEN_RUNS_DIR`` overrides): every figure under
   ``runs/figures``, every table as CSV directly in ``runs/``.
+* :func:`cache_dir` - ``runs/.cache`` (``REGEN_CACHE_DIR`` overrides): results kept between runs,
+  keyed by a hash of the source that computed them.
 * :func:`output_dir` - a notebook's ``out_dir`` parameter resolved: ``""`` is :func:`runs_dir`, a
   relative path is taken from the repository root, never from the notebook's folder.
 """
@@ -12,6 +14,24 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+
+
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def check_formats(formats) -> tuple:
+    """``"png"``, ``"png,svg"`` or a list of them -> a tuple that always starts with ``"png"``.
+
+    Raises ValueError naming the unknown format and the allowed ones.
+    """
+    if not isinstance(formats, (str, list, tuple)):
+        raise ValueError(f"figure_formats = {formats!r}: must be a string such as 'png' or 'png,pdf'")
+    items = [f.strip().lower() for f in (formats.split(",") if isinstance(formats, str) else formats) if f.strip()]
+    bad = sorted(set(items) - set(FIGURE_FORMATS))
+    if bad:
+        raise ValueError(f"figure_formats = {formats!r}: unknown format(s) {bad}; allowed: {', '.join(FIGURE_FORMATS)}, "
+                         "separated by commas")
+    return ("png",) + tuple(f for f in dict.fromkeys(items) if f != "png")
 
 
 def repo_root() -> Path:
@@ -35,6 +55,12 @@ def runs_dir() -> Path:
     return Path(env).resolve() if env else repo_root() / "runs"
 
 
+def cache_dir() -> Path:
+    """Folder of cached results (``REGEN_CACHE_DIR`` overrides; default ``runs/.cache``); not created here."""
+    env = os.environ.get("REGEN_CACHE_DIR")
+    return Path(env).resolve() if env else runs_dir() / ".cache"
+
+
 def output_dir(out_dir: str | os.PathLike = "") -> Path:
     """A notebook's output folder, created: ``""`` is :func:`runs_dir`; relative paths start at the repo root."""
     d = Path(out_dir) if str(out_dir) else runs_dir()
@@ -47,3 +73,17 @@ def output_dir(out_dir: str | os.PathLike = "") -> Path:
 def notebook_dir() -> Path:
     """The repository's ``notebooks/`` folder."""
     return repo_root() / "notebooks"
+
+
+def save_table(df, out_dir, name: str) -> Path:
+    """Write ``df`` as ``out_dir/name.csv`` atomically (a reader never sees half a file)."""
+    import tempfile
+
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"{name}.csv"
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".csv.tmp")
+    os.close(fd)
+    df.to_csv(tmp)
+    os.replace(tmp, path)
+    return path

@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from . import dampers as D
+from .paths import check_formats
 
 STYLE = {
     "conventional": dict(color="black", ls="-", label="conventional (2.2.1)"),
@@ -31,7 +32,6 @@ RC = {"font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10, "legend.fon
       "xtick.labelsize": 9, "ytick.labelsize": 9, "figure.dpi": 100, "savefig.dpi": 150}
 MIN_LEGEND_PT = 9.0
 DPI = 150  # PNG resolution, dots per inch
-FORMATS = ("png", "svg", "pdf")
 
 
 def use_style() -> None:
@@ -46,15 +46,6 @@ def _legible(fig) -> None:
         for t in leg.get_texts():
             if t.get_fontsize() < MIN_LEGEND_PT:
                 t.set_fontsize(MIN_LEGEND_PT)
-
-
-def check_formats(formats) -> tuple:
-    """``"png"``, ``"png,svg"`` or a list of them -> a tuple that always starts with ``"png"``."""
-    items = [f.strip().lower() for f in (formats.split(",") if isinstance(formats, str) else formats) if f.strip()]
-    bad = sorted(set(items) - set(FORMATS))
-    if bad:
-        raise ValueError(f"figure_formats = {formats!r}: unknown format(s) {bad}; allowed: {', '.join(FORMATS)}")
-    return ("png",) + tuple(f for f in dict.fromkeys(items) if f != "png")
 
 
 def save(fig, out_dir, name: str, close: bool = True, formats=("png",)) -> Path:

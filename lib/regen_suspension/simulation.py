@@ -396,6 +396,16 @@ def choose_dt(vehicle, damper, generator, circuit, f_input_hz, dt_s=None, dt_max
     return dt
 
 
+def check_input_frequency(f_in_hz: float, label: str, max_input_hz: float = MAX_INPUT_HZ, measured: bool = False) -> None:
+    """Raise :class:`ParameterError` when an input frequency (Hz) is above ``max_input_hz``."""
+    f_lim = check_positive("max_input_hz", max_input_hz, "highest input frequency allowed, Hz")
+    if f_in_hz > f_lim:
+        raise ParameterError(
+            f"input frequency {f_in_hz:.4g} Hz ({label}) is above max_input_hz = {f_lim:g} Hz, the highest the "
+            f"quarter-car model represents (a lumped two-mass model with a point-contact tyre)"
+            + ("; resample the profile coarser (read_profile_csv(spacing_m=...)) or drive slower" if measured else ""))
+
+
 def estimated_memory_mb(n_steps: int, n_records: int, road: Road, speed_mps: float, dt_s: float) -> float:
     """Memory one case needs, MB: its recorded samples, the road input and the road's profile."""
     nbytes = n_records * BYTES_PER_RECORD
@@ -443,13 +453,7 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
     duration_s = check_positive("duration_s", duration_s, "simulated time, s")
     label = name or f"{damper.name} on {road.name}" + (f" at {speed_kmh:g} km/h" if speed_kmh else "")
     f_in = road.max_input_frequency_hz(v)
-    f_lim = check_positive("max_input_hz", max_input_hz, "highest input frequency allowed, Hz")
-    if f_in > f_lim:
-        raise ParameterError(
-            f"input frequency {f_in:.4g} Hz ({label}) is above max_input_hz = {f_lim:g} Hz, the highest the "
-            f"quarter-car model represents (a lumped two-mass model with a point-contact tyre)"
-            + ("; resample the profile coarser (read_profile_csv(spacing_m=...)) or drive slower"
-               if hasattr(road, "distance_m") else ""))
+    check_input_frequency(f_in, label, max_input_hz, measured=hasattr(road, "distance_m"))
     dt = choose_dt(vehicle, damper, generator, circuit, f_in, dt_s, case=label)
     if not isinstance(road, SineRoad):
         dt = road.adjust_dt(v, dt)

@@ -120,19 +120,19 @@ def speed_sweep(speeds_kmh, roads, dampers, *, vehicle=None, generator=None, cir
             for kd, d in enumerate(dampers):
                 c = prepare_case(r, d, s, None, vehicle, generator, circuit, dt_s, record_dt_s=record_dt_s)
                 cases.append(c)
-                keys.append((r.name, _label(d), s))
+                keys.append((r.name, damper_label(d), s))
                 order.append((ir, kd, js))
     df = run_many(cases, lambda run: road_metrics(run, settle_s), errors)
     df.index = pd.MultiIndex.from_tuples(keys, names=["road_name", "damper_name", "speed_kmh"])
     return df.iloc[sorted(range(len(order)), key=order.__getitem__)]
 
 
-def _label(d: Damper) -> str:
-    """Row label of a damper: its name, with the policy when it is not the default."""
-    if d.is_electrical and d.policy != "feasible":
-        return f"{d.name} ({d.policy})"
+def damper_label(d: Damper) -> str:
+    """Row label of a damper: its name, with the policy when it is not the default, or its fixed Re."""
     if d.name == "fixed_re":
         return f"fixed_re {d.re_ohm:g} ohm"
+    if d.is_electrical and d.policy != "feasible":
+        return f"{d.name} ({d.policy})"
     return d.name
 
 

@@ -86,6 +86,75 @@ class Studies:
         return inductance_study(freqs_hz, amplitude_m)
 
 
+#: the parameters every number of the comparison table is computed at
+THESIS_PARAMETERS = {"flux_density_t": 1.37, "road_factor": 1.0, "seed": 2008}
+
+
+def captioned(table: pd.DataFrame, **notebook_parameters):
+    """``table`` as a pandas Styler whose caption says it is at the thesis's parameters.
+
+    The comparison never follows a notebook's parameters (the thesis quotes its numbers for its own);
+    where the notebook runs at other values (``flux_density_t``, ``road_factor``, ``seed``), the caption
+    names them.
+    """
+    differ = {k: v for k, v in notebook_parameters.items() if k in THESIS_PARAMETERS and v != THESIS_PARAMETERS[k]}
+    text = ("Thesis vs workbook, always at the thesis's own parameters (B = 1.37 T, road factor 1, seed 2008, "
+            "Table 2.3 vehicle): it does not follow this notebook's parameters.")
+    if differ:
+        text += " This notebook's figures use " + ", ".join(f"{k} = {v:g}" for k, v in differ.items()) + "."
+    return table.style.set_caption(text).format(precision=4, na_rep="")
+
+
+def feasibility_claims(sp: pd.DataFrame, city_name: str, offroad_name: str, generator=None) -> pd.DataFrame:
+    """Each road- and generator-dependent conclusion of section 5.2 with the number behind it.
+
+    ``sp`` is a :func:`speed_sweep` over both roads with the conventional and the three regenerative
+    dampers; the sine sweeps are run here with ``generator``. Returns one row per conclusion:
+    ``conclusion, number, verdict``.
+    """
+    g = generator or thesis_generator()
+    f = np.round(np.arange(0.5, 15.0001, 0.1), 6)
+    conv = sine_sweep(f, 0.01, D.conventional(), generator=g)["acc_trans"]
+    disc_v = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "thesis"), generator=g)["acc_trans"]
+    rel_sym = sine_sweep(f, 0.01, D.regenerative("continuous_symmetric"), generator=g)["rel_trans"]
+    rel_asy = sine_sweep(f, 0.01, D.regenerative("continuous_asymmetric"), generator=g)["rel_trans"]
+
+    def ser(road, d, col):
+        return curve(sp, road, d)[col]
+
+    rows = []
+
+    def claim(text, number, verdict):
+        rows.append({"conclusion": text, "number": number, "verdict": verdict})
+
+    gap = float((disc_v / conv - 1.0).abs().max())
+    claim("the asymmetric regenerative damper rides like the conventional one (harmonic input)",
+          f"feasible policy: identical by construction; thesis policy: up to {100 * gap:.0f} % higher "
+          f"acceleration transmissibility", "supported with the feasible policy; contradicted with the thesis's")
+    band = (f > 7) & (f < 11)
+    s7, a7 = rel_sym[band].max(), rel_asy[band].max()
+    claim("the symmetric system amplifies rattle space around the wheel-hop frequency",
+          f"relative transmissibility 7-11 Hz: symmetric {s7:.2f} vs asymmetric {a7:.2f}",
+          "supported" if s7 > a7 else "contradicted")
+    r = ser(city_name, "continuous_symmetric", "rms_acc_mps2") / ser(city_name, "conventional", "rms_acc_mps2")
+    claim("city road: the symmetric system reduces overall RMS acceleration",
+          f"symmetric / conventional RMS: {r.min():.3f}-{r.max():.3f}",
+          "supported" if (r < 1).all() else ("partly" if (r < 1).any() else "contradicted"))
+    pog = ser(city_name, "continuous_asymmetric", "rms_pog_w")
+    claim("POG and POB increase steadily with speed",
+          f"city RMS POG {pog.iloc[0]:.1f} -> {pog.iloc[-1]:.1f} W ({pog.index[0]:g} -> {pog.index[-1]:g} km/h)",
+          "supported" if np.all(np.diff(pog.to_numpy()) > 0) else "contradicted")
+    ratio = ser(offroad_name, "continuous_asymmetric", "rms_pog_w") / pog
+    claim("POG and POB increase with road roughness", f"off-road / city RMS POG: {ratio.min():.2f}-{ratio.max():.2f}",
+          "supported" if (ratio > 1).all() else "contradicted")
+    eff = ser(city_name, "continuous_symmetric", "efficiency_rms")
+    claim("city: the symmetric system peaks at 16.8 % efficiency at 30 km/h",
+          f"RMS ratio peaks at {eff.max():.3f} at {eff.idxmax():g} km/h",
+          "level and location not reproduced" if abs(eff.max() / 0.168 - 1) > 0.1 or eff.idxmax() != 30
+          else "supported")
+    return pd.DataFrame(rows)
+
+
 def _source_key() -> str:
     """Hash of everything the studies depend on: the package's source and the data files."""
     import hashlib
@@ -109,11 +178,11 @@ def studies(cache: bool = True) -> Studies:
     import pickle
     import tempfile
 
-    from .paths import runs_dir
+    from .paths import cache_dir
 
     if not cache:
         return Studies()
-    path = runs_dir() / ".cache" / f"studies-{_source_key()}.pkl"
+    path = cache_dir() / f"studies-{_source_key()}.pkl"
     if path.is_file():
         try:
             with open(path, "rb") as fh:
@@ -298,3 +367,20 @@ def chapter_table(table: pd.DataFrame, chapter: int) -> pd.DataFrame:
     for prefix in CHAPTER_SECTIONS[chapter]:
         keep |= sec.str.startswith(prefix).to_numpy()
     return table[keep]
+
+
+def format_table(tab: pd.DataFrame) -> str:
+    """Plain-text rendering of the comparison table, one row per quoted number."""
+    def fmt(x):
+        if pd.isna(x):
+            return "n/a"
+        return f"{x:.4g}"
+
+    lines = [f"{'id':34s} {'kind':11s} {'unit':6s} {'thesis':>10s} {'workbook':>10s} {'rel diff':>9s}  condition"]
+    for i, r in tab.iterrows():
+        th = fmt(r.thesis_value)
+        if pd.notna(r.thesis_low):
+            th = f"{fmt(r.thesis_low)}-{fmt(r.thesis_high)}"
+        rd = "n/a" if pd.isna(r.rel_diff) else f"{100 * r.rel_diff:+.1f}%"
+        lines.append(f"{i:34s} {r.kind:11s} {str(r.unit):6s} {th:>10s} {fmt(r.workbook_value):>10s} {rd:>9s}  {r.condition}")
+    return "\n".join(lines)
