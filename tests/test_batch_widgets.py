@@ -123,12 +123,13 @@ def _far_value(slider):
     return slider.min if abs(slider.value - slider.min) > abs(slider.value - slider.max) else slider.max
 
 
-@pytest.mark.parametrize("cls", PANELS)
-@pytest.mark.parametrize("damper", ["continuous_asymmetric", "fixed_re", "conventional"])
+# every panel with a target-law and the fixed-Re damper, and the ride panel (the only one that offers it)
+# with the conventional damper
+CHOICES = [(cls, d) for cls in PANELS for d in ("continuous_asymmetric", "fixed_re")] + [(RW.RidePanel, "conventional")]
+
+
+@pytest.mark.parametrize("cls, damper", CHOICES, ids=[f"{c.__name__}-{d}" for c, d in CHOICES])
 def test_every_enabled_slider_changes_the_panel_and_a_disabled_one_says_why(cls, damper):
-    probe = cls()
-    if damper not in probe.controls["damper"].options:
-        pytest.skip(f"{cls.__name__} has no {damper} choice")
     panel = cls(damper=damper)
     sliders = {k: c for k, c in panel.controls.items() if hasattr(c, "continuous_update")}
     assert {"speed_kmh", "re_ohm", "flux_density_t", "road_factor"} <= set(sliders)
@@ -137,11 +138,11 @@ def test_every_enabled_slider_changes_the_panel_and_a_disabled_one_says_why(cls,
         if s.disabled:
             assert len(panel.notes[key].value) > 20, f"{key} is disabled without a reason"
             continue
-        img, before = panel.image.value, panel.result
+        img, before = panel.pngs, panel.result
         old = s.value
         s.value = _far_value(s)
-        assert panel.result is not before and panel.image.value != img, f"{cls.__name__}, {damper}: {key} changed nothing"
-        assert panel.image.value[:8] == b"\x89PNG\r\n\x1a\n"
+        assert panel.result is not before and panel.pngs != img, f"{cls.__name__}, {damper}: {key} changed nothing"
+        assert all(p[:8] == b"\x89PNG\r\n\x1a\n" for p in panel.pngs)
         s.value = old
     # Re acts only on the fixed-Re damper, B on no conventional damper
     assert sliders["re_ohm"].disabled == (damper != "fixed_re" and cls is not RW.ForceVelocityPanel)
@@ -157,16 +158,25 @@ def test_switching_the_damper_enables_and_disables_re_with_the_reason():
 
 @pytest.mark.parametrize("cls", PANELS)
 def test_panel_shows_a_snapshot_where_no_widget_can_render(cls):
+    import base64
+
     panel = cls()
-    first = panel.image.value
+    first = panel.pngs
     panel.controls["speed_kmh"].value = 30.0
+    assert panel.pngs != first
     bundle = panel._repr_mimebundle_()
     assert "application/vnd.jupyter.widget-view+json" in bundle  # the live widget in JupyterLab
     html = bundle["text/html"]
-    assert "static snapshot" in html and "live in JupyterLab" in html and html.count("<img") == 1
-    import base64
+    assert "static snapshot" in html and "live in JupyterLab" in html
+    assert html.count("<img") == html.count("alt='panel snapshot'") == len(first) == cls.N_FIGURES
+    assert all(base64.b64encode(p).decode() in html for p in first)  # the first state, not the current one
 
-    assert base64.b64encode(first).decode() in html  # the first state, not the current one
+
+def test_a_figure_whose_content_did_not_change_is_not_drawn_again():
+    panel = RW.RidePanel()
+    left, right = panel.pngs
+    panel.controls["speed_kmh"].value = 30.0  # the road changes; the sine transmissibility does not
+    assert panel.pngs[0] != left and panel.pngs[1] is right
 
 
 def test_energy_panel_numbers_follow_the_controls():

@@ -1,13 +1,19 @@
-"""The interactive workbook in a real browser: JupyterLab from .venv, driven by headless Chromium.
+"""The slider panels in a real browser: JupyterLab from .venv, driven by headless Chromium.
 
-Opens 04_energy_regeneration, runs all cells, checks that the slider widgets render (no "Error
-displaying widget"), moves the Re slider and checks that the plot changed.
+For each chapter notebook, JupyterLab opens a copy that keeps the parameters, the set-up and the
+slider cells (the rest of each notebook runs under nbval), runs it, checks that the panel renders
+(no "Error displaying widget", no traceback), then moves every enabled slider through its editable
+readout and checks that the plot image changes, and that a disabled slider shows its reason.
+
+The time from committing a value (Enter) to the new image being decoded in the page is measured for
+every move and written, with a screenshot per move, to ``REGEN_BROWSER_ARTIFACTS`` (default: the
+test's temporary folder). It is reported, not asserted: ``make bench`` measures performance.
 
 Uses Debian's /usr/bin/chromium through Playwright (never a downloaded browser). Skipped on a
 developer machine without Chromium; under CI (CI=true) a missing browser is a failure, not a skip.
 """
+import json
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -15,11 +21,13 @@ import time
 import urllib.request
 from pathlib import Path
 
+import nbformat
 import pytest
+
+from regen_suspension import batch
 
 CHROMIUM = "/usr/bin/chromium"
 ROOT = Path(__file__).resolve().parents[1]
-NOTEBOOK = "04_energy_regeneration.ipynb"
 TOKEN = "regen-suspension-browser-test"
 
 if not Path(CHROMIUM).exists():
@@ -34,18 +42,32 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _panel_copy(name: str, folder: Path) -> str:
+    """The notebook with only its parameters, set-up and slider cells (from the '## Sliders' heading on)."""
+    nb = nbformat.read(str(ROOT / "notebooks" / f"{name}.ipynb"), as_version=4)
+    start = next(i for i, c in enumerate(nb.cells) if c.cell_type == "markdown" and c.source.startswith("## Sliders"))
+    params = next(i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", []))
+    nb.cells = nb.cells[:params + 2] + nb.cells[start:]
+    for c in nb.cells:
+        if c.cell_type == "code":
+            c.outputs, c.execution_count = [], None
+    nbformat.write(nb, str(folder / f"{name}.ipynb"))
+    return f"{name}.ipynb"
+
+
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """JupyterLab on a copy of the notebook (the browser's autosave must not touch the repository)."""
+    """JupyterLab on copies of the notebooks (the browser's autosave must not touch the repository)."""
     work = tmp_path_factory.mktemp("lab")
-    shutil.copy(ROOT / "notebooks" / NOTEBOOK, work / NOTEBOOK)
+    for name in batch.CHAPTERS:
+        _panel_copy(name, work)
     port = _free_port()
     jupyter = Path(sys.executable).parent / "jupyter"
     proc = subprocess.Popen(
         [str(jupyter), "lab", "--no-browser", "--ip=127.0.0.1", f"--port={port}", f"--IdentityProvider.token={TOKEN}", "--allow-root",
          f"--ServerApp.root_dir={work}", "--ServerApp.disable_check_xsrf=True", "--LabApp.news_url=None",
          "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ, MPLBACKEND="Agg"))
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ))
     url = f"http://127.0.0.1:{port}"
     deadline = time.time() + 60
     while time.time() < deadline:
@@ -65,6 +87,26 @@ def lab(tmp_path_factory):
         proc.wait(timeout=20)
     except subprocess.TimeoutExpired:
         proc.kill()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(
+            executable_path=CHROMIUM, headless=True,
+            args=["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync"])  # launch() uses a fresh temporary profile
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory):
+    d = Path(os.environ.get("REGEN_BROWSER_ARTIFACTS") or tmp_path_factory.mktemp("browser"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
 
 
 def _accept_dialogs(page):
@@ -102,51 +144,89 @@ def _run_all_cells(page, attempts: int = 3):
     raise AssertionError(f"'Run All Cells' did not start execution after {attempts} attempts")
 
 
-def test_sliders_render_and_update_the_plot(lab, tmp_path):
-    from playwright.sync_api import sync_playwright
+# resolves with the time (ms, page clock) at which the panel's status line reports the new update and
+# every image of the panel whose src changed has been decoded: the plot is drawn
+WATCH = """([oldStatus, oldSrcs]) => new Promise(resolve => {
+  const check = () => {
+    const status = document.querySelector('.regen-panel-status');
+    if (!status || status.innerText === oldStatus) return false;
+    const imgs = [...document.querySelectorAll('.widget-image')];
+    Promise.all(imgs.filter((im, k) => im.getAttribute('src') !== oldSrcs[k]).map(im => im.decode()))
+      .then(() => resolve(performance.now()));
+    return true;
+  };
+  if (check()) return;
+  const obs = new MutationObserver(() => { if (check()) obs.disconnect(); });
+  obs.observe(document.body, {subtree: true, childList: true, characterData: true, attributes: true});
+})"""
 
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(
-            executable_path=CHROMIUM, headless=True,
-            args=["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync"])  # launch() uses a fresh temporary profile
-        page = browser.new_page(viewport={"width": 1400, "height": 1000})
-        try:
-            page.set_default_timeout(60_000)
-            page.goto(f"{lab}/lab/tree/{NOTEBOOK}?token={TOKEN}")
-            page.wait_for_selector(".jp-Notebook .jp-Cell", timeout=90_000)
-            page.wait_for_timeout(2000)  # JupyterLab may open 'Select Kernel' once the session starts
-            _run_all_cells(page)  # accepts dialogs and waits for an idle kernel first
-            # the notebook takes ~25 s; the panel's image appears when its cell has run
-            img = page.locator(".widget-image").first
-            img.wait_for(state="visible", timeout=240_000)
-            page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=240_000)
-            page.screenshot(path=str(tmp_path / "before.png"))
-            assert page.get_by_text("Error displaying widget").count() == 0
-            assert page.locator(".widget-slider").count() >= 4  # speed, Re, B, road factor
-            errors = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']")
-            tracebacks = [t for t in errors.all_inner_texts() if "Traceback" in t or "Error" in t]
-            assert not tracebacks, tracebacks
-            before = img.get_attribute("src")
-            # move the Re slider: its readout is editable; Enter commits one value (continuous_update=False)
-            re_slider = page.locator(".widget-slider", has_text="Re, fixed").first
-            readout = re_slider.locator(".widget-readout")
+
+def _far(slider) -> str:
+    lo, hi, val = (float(slider.get_attribute(a) or "nan") for a in ("aria-valuemin", "aria-valuemax", "aria-valuenow"))
+    return f"{lo if abs(val - lo) > abs(val - hi) else hi:g}"
+
+
+@pytest.mark.parametrize("name", batch.CHAPTERS)
+def test_every_slider_moves_the_plot_in_the_browser(lab, browser, artifacts, name):
+    page = browser.new_page(viewport={"width": 1400, "height": 1100})
+    timings = []
+    try:
+        page.set_default_timeout(60_000)
+        # a workspace of its own: JupyterLab would otherwise reopen the previous test's notebook beside it
+        page.goto(f"{lab}/lab/workspaces/{name}/tree/{name}.ipynb?reset&token={TOKEN}")
+        page.wait_for_selector(".jp-Notebook .jp-Cell", timeout=90_000)
+        page.wait_for_timeout(2000)  # JupyterLab may open 'Select Kernel' once the session starts
+        _run_all_cells(page)
+        imgs = page.locator(".widget-image")
+        img = imgs.first
+        img.wait_for(state="visible", timeout=240_000)
+        page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=240_000)
+        img.scroll_into_view_if_needed()
+        page.screenshot(path=str(artifacts / f"{name}_first.png"))
+        assert page.get_by_text("Error displaying widget").count() == 0
+        errors = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']")
+        tracebacks = [t for t in errors.all_inner_texts() if "Traceback" in t or "Error" in t]
+        assert not tracebacks, tracebacks
+        sliders = page.locator(".widget-slider")
+        assert sliders.count() >= 4  # speed, Re, B, road factor
+        moved = 0
+        for k in range(sliders.count()):
+            s = sliders.nth(k)
+            label = s.locator(".widget-label").first.inner_text().strip()
+            handle = s.locator("[role='slider']").first
+            readout = s.locator(".widget-readout")
+            if readout.get_attribute("contenteditable") != "true":  # a disabled slider: its reason stands beside it
+                note = s.locator("xpath=..").inner_text()
+                assert len(note.strip()) > len(label) + 20, f"{label}: disabled without a reason"
+                timings.append({"notebook": name, "slider": label, "disabled": True})
+                continue
+            value = _far(handle)
+            before = [imgs.nth(j).get_attribute("src") for j in range(imgs.count())]
+            old_status = page.locator(".regen-panel-status").first.inner_text()
             readout.click()
             page.keyboard.press("Control+A")
-            page.keyboard.type("150")
+            page.keyboard.type(value)
+            t0 = page.evaluate("() => performance.now()")
             page.keyboard.press("Enter")
-            page.wait_for_function(
-                "([sel, old]) => { const e = document.querySelector(sel); return e && e.getAttribute('src') !== old; }",
-                arg=[".widget-image", before], timeout=60_000)
-            page.screenshot(path=str(tmp_path / "after.png"))
-            assert img.get_attribute("src") != before
-            assert page.get_by_text("Error displaying widget").count() == 0
-        except Exception as exc:
-            shot = tmp_path / "failure.png"
-            page.screenshot(path=str(shot), full_page=True)
-            dialogs = page.locator(".jp-Dialog").all_inner_texts()
-            status = page.locator(".jp-Notebook-ExecutionIndicator").first.get_attribute("data-status") \
-                if page.locator(".jp-Notebook-ExecutionIndicator").count() else None
-            raise AssertionError(f"{exc}\nscreenshot: {shot}\ndialogs: {dialogs}\nkernel status: {status}") from exc
-        finally:
-            browser.close()
+            t1 = page.evaluate(WATCH, [old_status, before])
+            after = [imgs.nth(j).get_attribute("src") for j in range(imgs.count())]
+            assert after != before, f"{label}: the plot did not change"
+            status = page.locator(".regen-panel-status").first.inner_text()
+            kernel = float(status.rsplit("updated in ", 1)[1].split(" s")[0]) if "updated in " in status else None
+            timings.append({"notebook": name, "slider": label, "value": value, "update_s": (t1 - t0) / 1000.0,
+                            "kernel_s": kernel})
+            img.scroll_into_view_if_needed()
+            page.screenshot(path=str(artifacts / f"{name}_{k}_{label.split(' ')[0]}.png"))
+            moved += 1
+        assert moved >= 3
+        assert page.get_by_text("Error displaying widget").count() == 0
+    except Exception as exc:
+        shot = artifacts / f"{name}_failure.png"
+        page.screenshot(path=str(shot), full_page=True)
+        dialogs = page.locator(".jp-Dialog").all_inner_texts()
+        raise AssertionError(f"{exc}\nscreenshot: {shot}\ndialogs: {dialogs}") from exc
+    finally:
+        with open(artifacts / "browser_updates.json", "a") as fh:
+            for t in timings:
+                fh.write(json.dumps(t) + "\n")
+        page.close()

@@ -44,10 +44,12 @@ def _published(out: Path, name: str) -> list[str]:
 def test_html_shows_every_figure_and_a_snapshot_of_every_panel(made, name):
     html = (made / f"{name}.html").read_text(encoding="utf-8")
     pngs = [f for f in _published(made, name) if f.startswith("figures/") and f.endswith(".png")]
-    snapshots = html.count("class='regen-panel-snapshot'")
+    snapshots = html.count("regen-panel-snapshot")
     assert snapshots >= 1, "each chapter has a slider panel, shown as a snapshot"
     assert "The sliders are live in JupyterLab" in html
-    assert html.count("<img") == len(pngs) + snapshots, "one inline image per saved figure, one per panel"
+    panel_images = html.count('alt="panel snapshot"') + html.count("alt='panel snapshot'")
+    assert panel_images >= 2 * snapshots
+    assert html.count("<img") == len(pngs) + panel_images, "one inline image per saved figure, the panels' snapshots"
     assert "Error displaying widget" not in html and "Traceback" not in html
 
 

@@ -27,6 +27,18 @@ widget_update_s
     One slider change of the chapter-4 energy panel (60 s random-road run,
     metrics, redraw into PNG with the Agg backend), on the real callback:
     median of 3 changes of the Re slider.
+panel_update_max_s
+    The slowest single slider move over every enabled slider of the three
+    panels (each moved to the end of its range farther from its value, for
+    the default damper and for the fixed-Re damper), real callback including
+    the redraw; ``panel_update_detail`` has every move. The browser test adds
+    the comm round trip and the image decode on top.
+bad_parameter_exit_s
+    ``python -m regen_suspension.batch -p speed_kmh -5`` in a fresh process:
+    start-up, import, validation, one-line error.
+guard_refusal_s, guard_refusal_peak_mb
+    ``simulate(SineRoad(0.01, 1e6))``, refused by the input-frequency limit:
+    time of the call and the peak Python-traced allocation.
 warmup_s
     Import plus first calls with an empty compilation cache, in a fresh
     process.
@@ -56,6 +68,10 @@ TARGETS = {
     "speed_sweep_s": ("<=", 5.0),
     "warmup_s": ("<=", 15.0),
     "widget_update_s": ("<=", 0.3),
+    "panel_update_max_s": ("<=", 0.3),
+    "bad_parameter_exit_s": ("<=", 2.0),
+    "guard_refusal_s": ("<=", 1.0),
+    "guard_refusal_peak_mb": ("<=", 1000.0),
     "peak_rss_mb": ("<=", 1000.0),
 }
 
@@ -144,6 +160,25 @@ def _warmup_cold() -> float:
     return float(res.stdout.strip().splitlines()[-1])
 
 
+def _panel_moves() -> list[dict]:
+    """Every enabled slider of every panel moved once to its far end: the callback's time."""
+    from .widgets import EnergyPanel, ForceVelocityPanel, RidePanel
+
+    moves = []
+    for cls in (ForceVelocityPanel, RidePanel, EnergyPanel):
+        for damper in ("continuous_asymmetric", "fixed_re"):
+            panel = cls(damper=damper)
+            for key, c in panel.controls.items():
+                if not hasattr(c, "continuous_update") or c.disabled:
+                    continue
+                old = c.value
+                c.value = c.min if abs(old - c.min) > abs(old - c.max) else c.max
+                moves.append({"panel": cls.__name__, "damper": damper, "slider": key, "value": c.value,
+                              "update_s": panel.last_update_s})
+                c.value = old
+    return moves
+
+
 def run_benchmark() -> dict:
     import regen_suspension as rs
     from . import dampers as D
@@ -203,6 +238,28 @@ def run_benchmark() -> dict:
 
     slide()  # warm-up
     out["widget_update_s"] = _median_time(slide)
+    out["panel_update_detail"] = _panel_moves()
+    out["panel_update_max_s"] = max(m["update_s"] for m in out["panel_update_detail"])
+
+    t = time.perf_counter()
+    with tempfile.TemporaryDirectory() as d:
+        res = subprocess.run([sys.executable, "-m", "regen_suspension.batch", "--out", d, "-p", "speed_kmh", "-5"],
+                             capture_output=True, text=True)
+    out["bad_parameter_exit_s"] = time.perf_counter() - t
+    if res.returncode != 2:
+        raise RuntimeError(f"bad parameter was not refused: rc {res.returncode}, {res.stderr}")
+
+    import tracemalloc
+
+    tracemalloc.start()
+    t = time.perf_counter()
+    try:
+        rs.simulate(rs.SineRoad(0.01, 1e6), D.conventional())
+        raise RuntimeError("a 1 MHz sine was not refused")
+    except rs.ParameterError:
+        out["guard_refusal_s"] = time.perf_counter() - t
+    out["guard_refusal_peak_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
+    tracemalloc.stop()
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out["targets"] = {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()}
     out["met"] = {k: bool(out[k] <= v if op == "<=" else out[k] >= v) for k, (op, v) in TARGETS.items()}
@@ -220,7 +277,8 @@ def main(argv=None) -> int:
     path.write_text(json.dumps(res, indent=2) + "\n")
     print(f"{'key':24s} {'value':>12s}  target   met")
     for k in ("sine_sweep_s", "baseline_s_per_case", "speedup_vs_solve_ivp", "max_rel_err", "road_case_s",
-              "speed_sweep_s", "widget_update_s", "warmup_s", "peak_rss_mb"):
+              "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
+              "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb"):
         tgt = res["targets"].get(k, "measured")
         met = res["met"].get(k, "")
         print(f"{k:24s} {res[k]:12.4g}  {tgt:8s} {met}")

@@ -200,11 +200,11 @@ def sine_metrics(run, periods: int | None = None) -> pd.Series:
     """
     w = steady_window(run, periods)
     a = run.params["amplitude_m"]
-    om = 2 * math.pi * run.params["frequency_hz"]
+    acc, rel = transmissibilities(run, periods, w)
     out = {
-        "acc_trans": half_peak_to_peak(w["as_mps2"]) / (om * om * a),
+        "acc_trans": acc,
         "disp_trans": half_peak_to_peak(w["xs_m"]) / a,
-        "rel_trans": half_peak_to_peak(w["z_m"]) / a,
+        "rel_trans": rel,
         "peak_acc_mps2": peak_abs(w["as_mps2"]),
         "peak_force_n": peak_abs(w["force_n"]),
         "rattle_m": peak_abs(w["z_m"]),
@@ -226,6 +226,14 @@ def sine_metrics(run, periods: int | None = None) -> pd.Series:
             err = w["force_n"] - w["target_n"]
             out["tracking_rms_n"] = float(np.sqrt(np.mean(err * err)))
     return pd.Series(out)
+
+
+def transmissibilities(run, periods: int | None = None, window: dict | None = None) -> tuple[float, float]:
+    """(acceleration, relative-motion) transmissibility of a sine run: the first of :func:`sine_metrics`."""
+    w = steady_window(run, periods) if window is None else window
+    a = run.params["amplitude_m"]
+    om = 2 * math.pi * run.params["frequency_hz"]
+    return half_peak_to_peak(w["as_mps2"]) / (om * om * a), half_peak_to_peak(w["z_m"]) / a
 
 
 def _period_mean(x):
@@ -298,10 +306,12 @@ def welch_psd(x, dt_s: float, resolution_hz: float = 0.1):
     return signal.welch(x, fs=1.0 / dt_s, nperseg=nper, detrend="constant")
 
 
-def road_metrics(run, settle_s: float = 2.0) -> pd.Series:
+def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     """Random-road metrics of a run (sections 3.2.3, 3.3, 4.2-4.3).
 
-    The first ``settle_s`` seconds are left out. Columns (units in names):
+    The first ``settle_s`` seconds are left out; ``energy=False`` leaves out the power terms and
+    what derives from them (efficiency, energy per km, charging fraction, peak Re). Columns (units
+    in names):
 
     * ``rms_acc_mps2``, ``wk_rms_acc_mps2`` (ISO 2631-1 Wk), ``rms_z_m``,
       ``max_abs_z_m``;
@@ -331,6 +341,10 @@ def road_metrics(run, settle_s: float = 2.0) -> pd.Series:
         "dlc": float(np.sqrt(np.mean(tyre_dyn**2))) / w,
         "liftoff_fraction": positive_time_fraction(contact_margin(df, run.vehicle)),
     }
+    if not energy:
+        if run.damper.kind == L.KIND_CONTROLLED:
+            out["tracking_rel"] = _tracking_rel(df)
+        return pd.Series(out)
     speed = run.params.get("speed_kmh") or float("nan")
     terms = POWER_TERMS if run.damper.is_electrical else ("pod_w",)
     # the circuit terms jump where the mode switches; their means are taken switch-aware
@@ -351,10 +365,14 @@ def road_metrics(run, settle_s: float = 2.0) -> pd.Series:
         out["charging_fraction"] = float(theta.mean())
         out["peak_re_ohm"] = float(np.nanmax(df["re_ohm"]))
         if run.damper.kind == L.KIND_CONTROLLED:
-            err = df["force_n"] - df["target_n"]
-            tgt = df["target_n"]
-            out["tracking_rel"] = float(np.sqrt(np.mean(err * err)) / np.sqrt(np.mean(tgt * tgt)))
+            out["tracking_rel"] = _tracking_rel(df)
     return pd.Series(out)
+
+
+def _tracking_rel(w: dict) -> float:
+    """RMS of the force error over RMS of the target force."""
+    err = w["force_n"] - w["target_n"]
+    return float(np.sqrt(np.mean(err * err)) / np.sqrt(np.mean(w["target_n"] ** 2)))
 
 
 def road_psds(run, settle_s: float = 2.0, resolution_hz: float = 0.1) -> pd.DataFrame:

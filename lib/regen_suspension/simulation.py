@@ -245,12 +245,37 @@ def _run_one(p, dt, n_steps, xo, vo, sine, y0, rec_start, stride, out):
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _run_batch(params, dts, n_steps, road_off, xo_all, vo_all, sines, y0s, rec_start, stride, out_off, out, status):
-    for c in prange(params.shape[0]):
-        a = road_off[c]
-        b = road_off[c + 1]
-        status[c] = _run_one(params[c], dts[c], n_steps[c], xo_all[a:b], vo_all[a:b], sines[c], y0s[c],
-                             rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]])
+def _run_batch(params, dts, n_steps, road_off, xo_all, vo_all, sines, y0s, rec_start, stride, out_off, out, status,
+               order, bounds):
+    """Run cases in parallel: worker w runs cases ``order[bounds[w]:bounds[w + 1]]`` one after another."""
+    for w in prange(bounds.size - 1):
+        for q in range(bounds[w], bounds[w + 1]):
+            c = order[q]
+            a = road_off[c]
+            b = road_off[c + 1]
+            status[c] = _run_one(params[c], dts[c], n_steps[c], xo_all[a:b], vo_all[a:b], sines[c], y0s[c],
+                                 rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]])
+
+
+def balance(costs, n_workers: int):
+    """Cases shared among workers, longest first to the least loaded (LPT): ``(order, bounds)``.
+
+    Worker w runs ``order[bounds[w]:bounds[w + 1]]``. With cases of very different lengths (a long
+    road run beside short sine cases, or 10 and 80 km/h in one sweep) an even split by count would
+    leave one core idle while the other finishes. Results do not depend on the assignment.
+    """
+    costs = np.asarray(costs, float)
+    n = max(1, min(int(n_workers), costs.size))
+    loads = np.zeros(n)
+    lists = [[] for _ in range(n)]
+    for c in np.argsort(-costs, kind="stable"):
+        w = int(np.argmin(loads))
+        lists[w].append(int(c))
+        loads[w] += costs[c]
+    order = np.array([c for lst in lists for c in sorted(lst)], np.int64)
+    bounds = np.zeros(n + 1, np.int64)
+    bounds[1:] = np.cumsum([len(lst) for lst in lists])
+    return order, bounds
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -430,7 +455,8 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
                  vehicle: VehicleParams | None = None, generator: GeneratorParams | None = None,
                  circuit: CircuitParams | None = None, dt_s: float | None = None, record_from_s: float = 0.0,
                  stride: int = 1, name: str = "", max_input_hz: float = MAX_INPUT_HZ,
-                 max_memory_mb: float = MAX_MEMORY_MB, record_dt_s: float | None = None) -> Case:
+                 max_memory_mb: float = MAX_MEMORY_MB, record_dt_s: float | None = None,
+                 dt_max_s: float = DT_MAX_S) -> Case:
     """Build one :class:`Case` (validated, size checked) without running it.
 
     Raises :class:`ParameterError` for an input frequency above ``max_input_hz`` (Hz) and for a case
@@ -454,7 +480,8 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
     label = name or f"{damper.name} on {road.name}" + (f" at {speed_kmh:g} km/h" if speed_kmh else "")
     f_in = road.max_input_frequency_hz(v)
     check_input_frequency(f_in, label, max_input_hz, measured=hasattr(road, "distance_m"))
-    dt = choose_dt(vehicle, damper, generator, circuit, f_in, dt_s, case=label)
+    dt = choose_dt(vehicle, damper, generator, circuit, f_in, dt_s,
+                   check_positive("dt_max_s", dt_max_s, "largest time step, s"), case=label)
     if not isinstance(road, SineRoad):
         dt = road.adjust_dt(v, dt)
     n_steps = int(round(duration_s / dt))
@@ -520,7 +547,9 @@ def run_cases(cases: list[Case], memory_mb: float = 100.0):
         out_off[1:] = np.cumsum(sizes[i:j])
         out = buf[: out_off[-1]]
         status = np.full(len(chunk), -1, np.int64)
-        _run_batch(params, dts, nst, road_off, xo_all, vo_all, sines, y0s, rec, strides, out_off, out, status)
+        order, bounds = balance(nst, numba.get_num_threads())
+        _run_batch(params, dts, nst, road_off, xo_all, vo_all, sines, y0s, rec, strides, out_off, out, status,
+                   order, bounds)
         for q in range(len(chunk)):
             rows = out[out_off[q]:out_off[q + 1]]
             if status[q] >= 0:  # rows after the divergence were never written

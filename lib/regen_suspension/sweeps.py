@@ -65,11 +65,14 @@ def sine_sweep(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None 
 
 def sine_cases(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None = None, *, vehicle=None,
                generator=None, circuit=None, dt_s=None, min_duration_s: float = 20.0,
-               settle_s: float = SETTLE_S) -> list:
+               settle_s: float = SETTLE_S, dt_max_s: float | None = None) -> list:
     """The prepared cases of :func:`sine_sweep` (one per frequency), recording only the steady window.
 
     ``settle_s`` (s) is left for the transient before the window; the sweeps keep the default 12 s.
+    ``dt_max_s`` caps the automatic step (default :data:`regen_suspension.simulation.DT_MAX_S`).
     """
+    from .simulation import DT_MAX_S
+
     d = _as_damper(damper) if damper is not None else regenerative()
     freqs = np.atleast_1d(np.asarray(freqs_hz, float))
     if freqs.size == 0:
@@ -81,7 +84,8 @@ def sine_cases(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None 
         period = 1.0 / f
         window = max(1, math.ceil(WINDOW_S / period)) * period
         cases.append(prepare_case(SineRoad(amplitude_m, f), d, None, dur, vehicle, generator, circuit, dt_s,
-                                  record_from_s=max(0.0, dur - window - 0.01), name=f"{d.name}, {f:g} Hz"))
+                                  record_from_s=max(0.0, dur - window - 0.01), name=f"{d.name}, {f:g} Hz",
+                                  dt_max_s=DT_MAX_S if dt_max_s is None else dt_max_s))
     return cases
 
 

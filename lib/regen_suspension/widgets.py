@@ -32,22 +32,27 @@ from matplotlib.figure import Figure
 
 from . import dampers as D
 from .circuit import charging_threshold_mps, fixed_re_force, required_re
-from .metrics import road_psds
+from .metrics import road_metrics, road_psds, transmissibilities
 from .parameters import thesis_circuit, thesis_generator
 from .roads import city_road, iso8608_road, offroad_road
-from .metrics import sine_metrics
 from .simulation import Run, SimulationError, divergence_message, prepare_case, run_cases
 from .sweeps import sine_cases
 
 DAMPER_CHOICES = ("conventional", "discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric", "fixed_re")
+GENERATOR_CHOICES = DAMPER_CHOICES[1:]  # the dampers with a generator
 ROAD_CHOICES = ("city (stand-in)", "off-road (stand-in x1.5)", "ISO 8608 class C", "ISO 8608 class D")
 RUN_S = 60.0  # random-road runs of the panels: 60 s
 RECORD_DT_S = 1e-3  # recorded every 1 ms (as the speed sweeps): PSDs to 500 Hz, metrics at 60,000 samples
-PANEL_SINE_FREQS_HZ = np.geomspace(0.5, 15.0, 24)  # the ride panel's transmissibility grid
+# the ride panel's transmissibility grid: 24 frequencies, denser across the body mode and wheel hop
+PANEL_SINE_FREQS_HZ = np.sort(np.concatenate([np.geomspace(0.5, 15.0, 16), [0.9, 1.1, 1.3, 1.4, 1.7, 8.5, 10.5, 13.0]]))
 # the panel leaves 6 s for the sine transient (the notebooks' sweeps: 12 s), half the integration: against
 # the 12 s sweep the transmissibility differs by at most 0.35 % (at 8-10 Hz, where it is ~0.1; the slowest
 # transient decays with ~1.7 s there), which the panel's figure cannot show; tested
 PANEL_SINE_SETTLE_S = 6.0
+# and steps of up to 2 ms (the sweeps: 1 ms; stability and 10 steps per period still apply): that changes
+# the transmissibility by < 1e-4, far below the settling difference above
+PANEL_SINE_DT_MAX_S = 2e-3
+PNG_OPTIONS = {"pil_kwargs": {"compress_level": 1}}  # fast PNG encoding; 5 % larger images
 LEGEND_PT = 9
 
 NO_GENERATOR = "no generator in the conventional damper"
@@ -129,17 +134,36 @@ def settings_text(v: dict) -> str:
     return ", ".join(parts)
 
 
+def _content_key(fig) -> int:
+    """A hash of what a figure shows (data of its lines, bars and steps, limits, texts), without drawing it."""
+    parts = []
+    for ax in fig.axes:
+        parts.append(ax.get_xlim() + ax.get_ylim())
+        parts += [ln.get_xydata().tobytes() for ln in ax.lines]
+        parts += [(p.get_height(), p.get_width()) for p in ax.patches if hasattr(p, "get_height")]
+        parts += [p.get_data().values.tobytes() for p in ax.patches if hasattr(p, "get_data")]
+        parts += [t.get_text() for t in ax.texts] + [ax.get_title()]
+    return hash(tuple(parts))
+
+
 class Panel:
-    """Controls + a figure rendered into an image widget; :meth:`update` recomputes."""
+    """Controls + two figures, each rendered into an image widget; :meth:`update` recomputes.
+
+    A figure whose content did not change is not drawn again: moving the speed redraws only the
+    panel whose data depend on the road, which halves the drawing time of most moves.
+    """
 
     title = "panel"
+    N_FIGURES = 2
 
     def __init__(self, **values):
         self.controls = self.make_controls(**values)
-        self.figure = Figure(figsize=(9, 4.2), dpi=90)
-        self.canvas = FigureCanvasAgg(self.figure)
-        self.image = W.Image(format="png", layout=W.Layout(max_width="820px"))
+        self.figures = [Figure(figsize=(4.6, 3.9), dpi=85) for _ in range(self.N_FIGURES)]
+        self.canvases = [FigureCanvasAgg(f) for f in self.figures]
+        self.images = [W.Image(format="png", layout=W.Layout(max_width="430px")) for _ in self.figures]
+        self._keys = [None] * self.N_FIGURES
         self.status = W.HTML()
+        self.status.add_class("regen-panel-status")
         self.notes = {k: W.HTML(layout=W.Layout(width="330px")) for k in self.controls}
         self.result = {}
         self.last_update_s = float("nan")
@@ -149,9 +173,14 @@ class Panel:
         rows = [W.HBox([c, self.notes[k]]) for k, c in self.controls.items()]
         half = (len(rows) + 1) // 2
         columns = W.HBox([W.VBox(rows[:half]), W.VBox(rows[half:])])
-        self.widget = W.VBox([W.HTML(f"<b>{self.title}</b>"), columns, self.status, self.image])
+        self.widget = W.VBox([W.HTML(f"<b>{self.title}</b>"), columns, self.status, W.HBox(self.images)])
         self.update()
-        self.first_state = (self.values(), self.image.value)
+        self.first_state = (self.values(), self.pngs)
+
+    @property
+    def pngs(self) -> tuple:
+        """The PNG bytes the panel shows now, one per figure."""
+        return tuple(im.value for im in self.images)
 
     def make_controls(self, **values) -> dict:
         raise NotImplementedError
@@ -184,35 +213,56 @@ class Panel:
             style = "color:#a33" if k in off else "color:#555"
             self.notes[k].value = f"<span style='font-size:11px;{style}'>{html.escape(text)}</span>" if text else ""
 
+    def _sparse_ticks(self) -> None:
+        """At most about 5 ticks on the linear numeric axes: tick labels are most of the drawing time."""
+        from matplotlib.ticker import MaxNLocator
+
+        for fig in self.figures:
+            for ax in fig.axes:
+                for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+                    if scale == "linear" and type(axis.get_major_locator()).__name__ == "AutoLocator":
+                        axis.set_major_locator(MaxNLocator(nbins=5))
+
+    def _render(self) -> None:
+        for i, (fig, canvas, image) in enumerate(zip(self.figures, self.canvases, self.images)):
+            key = _content_key(fig)
+            if key != self._keys[i]:
+                buf = io.BytesIO()
+                canvas.print_png(buf, **PNG_OPTIONS)
+                image.value = buf.getvalue()
+                self._keys[i] = key
+
     def update(self) -> dict:
-        """Recompute for the current control values and redraw in place. Returns the result."""
+        """Recompute for the current control values and redraw what changed. Returns the result."""
         t0 = time.perf_counter()
         v = self.values()
         self._apply_states(v)
         try:
             self.result = self.compute(v)
+            first = self._artists is None
             self.draw(self.result)
-            self.figure.suptitle(settings_text({k: x for k, x in v.items() if k not in self.inactive(v)}),
-                                 fontsize=9, color="0.35", y=0.995)
-            self.status.value = self.result.get("summary", "")
-        except Exception as exc:  # shown next to the controls; the previous figure stays
+            if first:
+                self._sparse_ticks()
+            status = self.result.get("summary", "")
+        except Exception as exc:  # shown next to the controls; the previous figures stay
             self.status.value = f"<span style='color:#b00'>{type(exc).__name__}: {html.escape(str(exc))}</span>"
             raise
         finally:
-            buf = io.BytesIO()
-            self.canvas.print_png(buf)
-            self.image.value = buf.getvalue()
+            self._render()
             self.last_update_s = time.perf_counter() - t0
+        used = settings_text({k: x for k, x in v.items() if k not in self.inactive(v)})
+        self.status.value = (f"<b>{html.escape(used)}</b>: {status} "
+                             f"<span style='color:#888'>(updated in {self.last_update_s:.2f} s)</span>")
         return self.result
 
     def snapshot_html(self) -> str:
         """The panel's first state as static HTML: what a reader without a kernel sees."""
-        v, png = self.first_state
-        b64 = base64.b64encode(png).decode("ascii")
+        v, pngs = self.first_state
+        imgs = "".join(f"<img alt='panel snapshot' src='data:image/png;base64,{base64.b64encode(p).decode('ascii')}'/>"
+                       for p in pngs)
         return (f"<div class='regen-panel-snapshot'><p><b>{html.escape(self.title)}</b> &mdash; static snapshot of "
                 f"the panel's first state ({html.escape(settings_text(v))}). The sliders are live in JupyterLab: "
-                f"run this notebook there to move them.</p>"
-                f"<img alt='{html.escape(self.title)}' src='data:image/png;base64,{b64}'/></div>")
+                f"run this notebook there to move them.</p>{imgs}</div>")
 
     def _repr_mimebundle_(self, include=None, exclude=None):
         # JupyterLab renders the live widget; nbconvert, which has no widget state, falls back to the
@@ -234,8 +284,7 @@ class ForceVelocityPanel(Panel):
 
     def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
                       damper="continuous_asymmetric", road="city (stand-in)"):
-        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road,
-                             [d for d in DAMPER_CHOICES if d != "conventional"])
+        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road, GENERATOR_CHOICES)
 
     def hints(self, v):
         return {"re_ohm": "dashed curve: the fixed-Re damper at this Re",
@@ -261,7 +310,7 @@ class ForceVelocityPanel(Panel):
 
     def draw(self, r):
         if self._artists is None:
-            a1, a2 = self.figure.subplots(1, 2)
+            a1, a2 = (f.subplots() for f in self.figures)
             a1h = a1.twinx()
             self._artists = {
                 "target": a1.plot([], [], label="target law")[0],
@@ -283,7 +332,8 @@ class ForceVelocityPanel(Panel):
             for a in (a1, a2):
                 a.grid(alpha=0.3)
                 a.legend(fontsize=LEGEND_PT, loc="upper left")
-            self.figure.tight_layout(rect=(0, 0, 1, 0.95))
+            for f in self.figures:
+                f.tight_layout()
         art = self._artists
         art["target"].set_data(r["z"], r["target"])
         art["fixed"].set_data(r["z"], r["fixed"])
@@ -334,24 +384,27 @@ class RidePanel(Panel):
         key = (v["damper"], v["re_ohm"] if v["damper"] == "fixed_re" else None, v["flux_density_t"])
         sines = [] if key in self._sine_cache else sine_cases(PANEL_SINE_FREQS_HZ, 0.01, d, generator=g,
                                                               min_duration_s=PANEL_SINE_SETTLE_S,
-                                                              settle_s=PANEL_SINE_SETTLE_S)
+                                                              settle_s=PANEL_SINE_SETTLE_S,
+                                                              dt_max_s=PANEL_SINE_DT_MAX_S)
         run, *sine_runs = run_together([case] + sines)
         if sine_runs:
             if len(self._sine_cache) > 32:
                 self._sine_cache.clear()
-            self._sine_cache[key] = pd.DataFrame([sine_metrics(r) for r in sine_runs],
+            self._sine_cache[key] = pd.DataFrame([transmissibilities(r) for r in sine_runs],
+                                                 columns=["acc_trans", "rel_trans"],
                                                  index=pd.Index(PANEL_SINE_FREQS_HZ, name="freq_hz"))
         sw = self._sine_cache[key]
-        m = run.metrics()
+        m = road_metrics(run, energy=False)
         psd = road_psds(run)
-        track = f", force within {100 * m['tracking_rel']:.1f} % RMS of its target" if "tracking_rel" in m else ""
+        track = (f", force error {100 * m['tracking_rel']:.1f} % RMS of the target force" if "tracking_rel" in m
+                 else "")
         return {"metrics": m, "psd": psd, "sine": sw, "band_hz": road.band_hz(v["speed_kmh"]),
                 "summary": (f"RMS accel {m['rms_acc_mps2']:.3f} m/s&sup2; (Wk {m['wk_rms_acc_mps2']:.3f}), "
                             f"DLC {m['dlc']:.4f}, lift-off {100 * m['liftoff_fraction']:.2f} %{track}")}
 
     def draw(self, r):
         if self._artists is None:
-            a1, a2 = self.figure.subplots(1, 2)
+            a1, a2 = (f.subplots() for f in self.figures)
             self._artists = {"psd": a1.loglog([1, 2], [1, 2])[0], "acc": a2.plot([], [], label="acceleration")[0],
                              "rel": a2.plot([], [], label="relative (rattle)")[0], "ax": (a1, a2)}
             a1.set_xlabel("frequency (Hz)")
@@ -364,7 +417,8 @@ class RidePanel(Panel):
             for a in (a1, a2):
                 a.grid(alpha=0.3)
             a1.minorticks_off()  # minor log ticks are a third of the drawing time
-            self.figure.tight_layout(rect=(0, 0, 1, 0.95))
+            for f in self.figures:
+                f.tight_layout()
         art = self._artists
         psd = r["psd"]
         lo, hi = max(0.1, r["band_hz"][0]), min(30.0, r["band_hz"][1])
@@ -385,8 +439,7 @@ class EnergyPanel(Panel):
 
     def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
                       damper="fixed_re", road="city (stand-in)"):
-        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road,
-                             [d for d in DAMPER_CHOICES if d != "conventional"])
+        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road, GENERATOR_CHOICES)
 
     def inactive(self, v):
         return {} if v["damper"] == "fixed_re" else {"re_ohm": RE_BY_CONTROLLER}
@@ -407,7 +460,7 @@ class EnergyPanel(Panel):
         m = r["metrics"]
         vals = np.array([m[k] for k, _, _ in self.PARTS])
         if self._artists is None:
-            a1, a2 = self.figure.subplots(1, 2)
+            a1, a2 = (f.subplots() for f in self.figures)
             bars = a1.bar([lab for _, lab, _ in self.PARTS], vals, color=[c for _, _, c in self.PARTS])
             a1.set_ylabel("mean power (W)")
             a1.set_title("Figs. 4.1-4.2: power split (mean)")
@@ -418,7 +471,8 @@ class EnergyPanel(Panel):
             a2.set_title("Figs. 4.5/4.10: efficiency")
             for a in (a1, a2):
                 a.grid(alpha=0.3, axis="y")
-            self.figure.tight_layout(rect=(0, 0, 1, 0.95))
+            for f in self.figures:
+                f.tight_layout()
             self._artists = {"bars": bars, "eff": eff, "ax": (a1, a2)}
         for b, v in zip(self._artists["bars"], vals):
             b.set_height(v)
