@@ -51,6 +51,8 @@ def test_html_shows_every_figure_and_a_snapshot_of_every_panel(made, name):
     assert panel_images >= 2 * snapshots
     assert html.count("<img") == len(pngs) + panel_images, "one inline image per saved figure, the panels' snapshots"
     assert "Error displaying widget" not in html and "Traceback" not in html
+    # the comparison table says where it stands: at the thesis's parameters, whatever the notebook's
+    assert "always at the thesis's own parameters" in html.replace("&#x27;", "'").replace("&#39;", "'")
 
 
 @pytest.mark.parametrize("name", batch.CHAPTERS)

@@ -89,3 +89,10 @@ def test_inductance_time_constant_in_charging_mode(studies):
     assert ind.loc[9.0, "tau_charging_min_re_ms"] > 0.9 * tau_max
     # the lag matters at wheel hop and not at the body mode
     assert ind.loc[9.0, "tracking_rel_inductive"] > 3 * ind.loc[1.0, "tracking_rel_inductive"]
+
+
+def test_comparison_caption_says_it_is_at_the_thesis_parameters(table):
+    at_default = thesis.captioned(table, flux_density_t=1.37, road_factor=1.0, seed=2008).caption
+    assert "always at the thesis's own parameters" in at_default and "This notebook" not in at_default
+    moved = thesis.captioned(table, flux_density_t=1.5, road_factor=2.0, seed=2008).caption
+    assert "This notebook's figures use flux_density_t = 1.5, road_factor = 2." in moved
