@@ -157,3 +157,28 @@ def test_required_re_reproduces_the_law_in_each_mode():
     ok = ~np.isnan(re_ch)
     assert ok.any() and not ok[np.abs(z) * k <= c.threshold_v].any()
     assert np.allclose(k * (np.abs(k * z[ok]) - c.threshold_v) / (rc + re_ch[ok] + rb), np.abs(law.force(z[ok])), rtol=1e-12)
+
+
+def test_printed_re_law_is_the_secant_of_the_printed_damper_law():
+    """Erratum E4: the printed (2.4.21) is right for the printed (2.2.1), jump included; only E3 changes it.
+
+    Printed (2.2.1), rebound above the knee: C3 a2 + C4 [Zdot - a2 sign(Zdot)]. Printed (2.4.21):
+    Re = k^2 / (C4 + [C3 - C4 sign(Zdot)] a2/Zdot) - Rc, whose denominator must be that force over
+    Zdot. With the continuous (2.2.1) of E3 the same secant gives C4 + (C3 - C4) a2/Zdot, which is
+    what the controller implements.
+    """
+    law = rs.PiecewiseLinearLaw()
+    c3, c4, a2 = law.c3_ns_per_m, law.c4_ns_per_m, law.a2_mps
+    z = np.linspace(-1.0, a2 - 1e-3, 400)  # rebound beyond the knee, where both lines apply
+    printed_force = c3 * a2 + c4 * (z - a2 * np.sign(z))
+    printed_secant = c4 + (c3 - c4 * np.sign(z)) * a2 / z
+    # relative 1e-12: the same algebra in two orders, round-off only
+    assert np.allclose(printed_force / z, printed_secant, rtol=1e-12)
+    g = rs.thesis_generator()
+    k2, rc = g.motor_constant**2, g.coil_resistance_ohm
+    re_printed = k2 / printed_secant - rc
+    re_implemented, _ = rs.required_re(z, law, g, rs.thesis_circuit())
+    assert np.allclose(re_implemented, k2 / (c4 + (c3 - c4) * a2 / z) - rc, rtol=1e-12)
+    # and the two laws differ exactly by the jump of E3: the printed force is off by 2 C4 a2 = -199.9 N
+    assert np.allclose(printed_force - law.force(z), 2 * c4 * a2, rtol=1e-12)
+    assert np.all(np.abs(re_printed - re_implemented) > 1.0)  # ohm: a real difference, not round-off
