@@ -93,6 +93,8 @@ def test_power_balance_closes(name, velocities):
     assert np.allclose(ps["pog_w"], total, rtol=1e-12, atol=1e-12)
     assert np.allclose(ps["pog_w"], force * velocities, rtol=1e-12, atol=1e-12)  # POG = POD (ideal conversion)
     assert np.allclose(ps["pog_minus_por_w"], ps["pob_w"] + ps["pdiode_w"] + ps["prb_w"], rtol=1e-12, atol=1e-12)
+    # the power stored at the rated 12 V is the same current at 12 of the 18 charging volts
+    assert np.allclose(ps["pob_rated_w"], ps["pob_w"] * c.rated_voltage_v / c.battery_voltage_v, rtol=1e-12, atol=0)
 
 
 @pytest.mark.parametrize("name", LAWS)

@@ -85,5 +85,7 @@ def test_efficiency_and_energy_per_km(city):
     assert m["mean_pog_w"] == pytest.approx(m["mean_pod_w"], rel=1e-12)
     # Wh/km = W x (h per km) = mean POB / speed(km/h)
     assert m["energy_wh_per_km"] == pytest.approx(m["mean_pob_w"] / 40.0, rel=1e-12)
+    # stored at the rated 12 V: two thirds of the thesis's POB at 18 V (switch-aware means, linear in |i|)
+    assert m["energy_rated_wh_per_km"] == pytest.approx(m["energy_wh_per_km"] * 12.0 / 18.0, rel=1e-12)
     total = m["mean_por_w"] + m["mean_pdiode_w"] + m["mean_prb_w"] + m["mean_pob_w"]
     assert total == pytest.approx(m["mean_pog_w"], rel=1e-9)

@@ -40,7 +40,8 @@ CHANNEL_DOCS = dict(CHANNELS) | {
     "por_w": "heat in Rc + Re, i^2 (Rc + Re), W",
     "pdiode_w": "diode loss E_d |i|, W",
     "prb_w": "battery-resistance loss r_b i^2, W",
-    "pob_w": "power into the battery E_b |i|, W",
+    "pob_w": "power into the battery E_b |i| (the thesis's POB, at the 18 V charging voltage), W",
+    "pob_rated_w": "the same current at the battery's rated 12 V: the power it stores, W",
     "pog_minus_por_w": "POG - POR (the thesis's other POB), W",
 }
 

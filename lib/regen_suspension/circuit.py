@@ -163,7 +163,10 @@ def power_split(ein_v, current_a, re_ohm, mode, circuit, generator):
     * ``por_w``  i^2 (Rc + Re), the resistive heat in coil and Re;
     * ``pdiode_w`` E_d |i| while charging;
     * ``prb_w``  r_b i^2 while charging;
-    * ``pob_w``  E_b |i| while charging, the power into the battery.
+    * ``pob_w``  E_b |i| while charging, the power into the battery (the thesis's POB);
+    * ``pob_rated_w`` the same current at the battery's rated voltage (12 V): the power stored.
+      E_b = 18 V is the charging voltage, which already holds the overvoltage that r_b stands for;
+      of the 18 V x |i|, 12 V x |i| is what the battery keeps.
 
     Without inductance ``pog = por + pdiode + prb + pob`` exactly. The thesis
     defines POB both as "POG - POR" (section 4.2, Figure 4.1) and as "charging
@@ -179,7 +182,9 @@ def power_split(ein_v, current_a, re_ohm, mode, circuit, generator):
     pdiode = np.where(charging, circuit.diode_drop_v * np.abs(i), 0.0)
     prb = np.where(charging, circuit.battery_resistance_ohm * i2, 0.0)
     pob = np.where(charging, circuit.battery_voltage_v * np.abs(i), 0.0)
-    return {"pog_w": pog, "por_w": por, "pdiode_w": pdiode, "prb_w": prb, "pob_w": pob, "pog_minus_por_w": pog - por}
+    pob_rated = np.where(charging, circuit.rated_voltage_v * np.abs(i), 0.0)
+    return {"pog_w": pog, "por_w": por, "pdiode_w": pdiode, "prb_w": prb, "pob_w": pob, "pob_rated_w": pob_rated,
+            "pog_minus_por_w": pog - por}
 
 
 def required_re(zdot_mps, law, generator, circuit):

@@ -24,7 +24,7 @@ from scipy import fft as sfft
 
 from . import _layout as L
 
-POWER_TERMS = ("pod_w", "pog_w", "por_w", "pdiode_w", "prb_w", "pob_w", "pog_minus_por_w")
+POWER_TERMS = ("pod_w", "pog_w", "por_w", "pdiode_w", "prb_w", "pob_w", "pob_rated_w", "pog_minus_por_w")
 
 # ------------------------------------------------------------------ helpers
 
@@ -142,7 +142,7 @@ def switch_aware_mean(x, theta, charging, zero_in_shunt: bool = False) -> float:
 
 
 #: power terms that are exactly zero while the switch is on A-C (shunt)
-ZERO_IN_SHUNT = ("pob_w", "pdiode_w", "prb_w", "pog_minus_por_w")
+ZERO_IN_SHUNT = ("pob_w", "pob_rated_w", "pdiode_w", "prb_w", "pog_minus_por_w")
 
 
 def peak_re_over_range(run, zd_min: float, zd_max: float, n: int = 501) -> float:
@@ -321,7 +321,8 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
       :data:`POWER_TERMS` (W);
     * ``efficiency_mean`` = mean POB / mean POG, and ``efficiency_rms`` =
       RMS POB / RMS POG (the thesis's definition, section 4.2);
-    * ``energy_wh_per_km`` = mean POB x time per km, Wh/km;
+    * ``energy_wh_per_km`` = mean POB x time per km, Wh/km (POB = E_b |i|, the thesis's definition),
+      and ``energy_rated_wh_per_km``, the same at the battery's rated 12 V (what it stores);
     * ``charging_fraction``, ``tracking_rel`` (RMS force error / RMS target),
       ``peak_re_ohm``.
     """
@@ -361,7 +362,9 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     if run.damper.is_electrical:
         out["efficiency_mean"] = out["mean_pob_w"] / out["mean_pog_w"] if out["mean_pog_w"] > 0 else float("nan")
         out["efficiency_rms"] = out["rms_pob_w"] / out["rms_pog_w"] if out["rms_pog_w"] > 0 else float("nan")
-        out["energy_wh_per_km"] = out["mean_pob_w"] * (3600.0 / speed) / 3600.0 if speed == speed else float("nan")
+        hours_per_km = 1.0 / speed if speed == speed else float("nan")
+        out["energy_wh_per_km"] = out["mean_pob_w"] * hours_per_km  # the thesis's POB = E_b |i|
+        out["energy_rated_wh_per_km"] = out["mean_pob_rated_w"] * hours_per_km  # stored, at the rated 12 V
         out["charging_fraction"] = float(theta.mean())
         out["peak_re_ohm"] = float(np.nanmax(df["re_ohm"]))
         if run.damper.kind == L.KIND_CONTROLLED:

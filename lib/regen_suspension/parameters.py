@@ -178,8 +178,10 @@ class CircuitParams(_Validated):
     diode_drop_v: float = 1.4  #: E_d, two diodes of 0.7 V, V
     battery_resistance_ohm: float = 2.0  #: r_b, battery charging resistance, ohm
     charging: bool = True  #: False keeps the switch on A-C (shunt) always
+    rated_voltage_v: float = 12.0  #: the battery's rated voltage ("automobile battery, 12 voltage"), V
 
     _NONNEG = {
+        "rated_voltage_v": "battery rated voltage, V",
         "battery_voltage_v": "battery charging voltage E_b, V",
         "diode_drop_v": "diode drop E_d, V",
         "battery_resistance_ohm": "battery resistance r_b, ohm",

@@ -450,7 +450,8 @@ class EnergyPanel(Panel):
         return {"metrics": m,
                 "summary": (f"mean POG {m['mean_pog_w']:.2f} W, POB {m['mean_pob_w']:.2f} W, efficiency "
                             f"{100 * m['efficiency_mean']:.1f} % (mean) / {100 * m['efficiency_rms']:.1f} % (RMS), "
-                            f"{m['energy_wh_per_km']:.3f} Wh/km, charging {100 * m['charging_fraction']:.0f} % "
+                            f"{m['energy_wh_per_km']:.3f} Wh/km ({m['energy_rated_wh_per_km']:.3f} stored at "
+                            f"12 V), charging {100 * m['charging_fraction']:.0f} % "
                             f"of the time")}
 
     PARTS = (("mean_pob_w", "battery E_b|i|", "tab:green"), ("mean_por_w", "Rc + Re heat", "tab:red"),
