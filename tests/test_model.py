@@ -146,7 +146,7 @@ def test_thesis_policy_converges_at_first_order():
 def test_inductance_small_time_constant_recovers_ideal_damper():
     road = rs.SineRoad(0.01, 1.0)
     ideal = rs.simulate(road, rs.regenerative(), None, 4.0).metrics()
-    g = rs.thesis_generator(inductance=True, delay_time_s=1e-4)  # L_e = 1.1 mH
+    g = rs.thesis_generator(inductance=True, inductance_model="td_rc", delay_time_s=1e-4)  # L_e = T_d Rc = 1.1 mH
     lagged = rs.simulate(road, rs.regenerative(), None, 4.0, generator=g).metrics()
     # the force lags the target by ~L_e/R <= 1e-6 s: peak force and power agree to 1e-3
     for col in ("peak_force_n", "mean_pog_w", "acc_trans"):
@@ -154,7 +154,7 @@ def test_inductance_small_time_constant_recovers_ideal_damper():
 
 
 def test_inductance_energy_balance_includes_magnetic_energy():
-    g = rs.thesis_generator(inductance=True, delay_time_s=0.025)
+    g = rs.thesis_generator(inductance=True, inductance_model="td_rc", delay_time_s=0.025)
     run = rs.simulate(rs.SineRoad(0.01, 9.0), rs.regenerative(), None, 2.0, generator=g)
     df = run.df
     le = g.inductance_h

@@ -80,15 +80,36 @@ def test_thesis_policy_charges_more_and_tracks_worse(studies):
     assert (pol["tracking_rel_feasible"] < 1e-9).all() and (pol["tracking_rel_thesis"] > 1e-3).all()
 
 
-def test_inductance_time_constant_in_charging_mode(studies):
-    ind = studies.inductance_study()
-    g = rs.thesis_generator(inductance=True)
-    # near the threshold Re -> 0 in charging: tau -> L_e / (Rc + r_b) = 0.281 H / 13.24 ohm = 21.2 ms
+@pytest.mark.parametrize("model, le_h", [("n2p", 0.1934), ("td_rc", 0.281)])
+def test_inductance_models_and_time_constants(studies, model, le_h):
+    ind = studies.inductance_study().xs(model)
+    g = rs.thesis_generator(inductance=True, inductance_model=model)
+    # N^2 P with N = 1400 and P = pi Rave^2 mu0 / Lc = 9.87e-8 H; T_d Rc = 25 ms x 11.24 ohm (to 4 digits)
+    assert g.inductance_h == pytest.approx(le_h, rel=5e-4)
+    assert (ind["le_h"] == g.inductance_h).all()
+    # near the threshold Re -> 0 in charging: tau -> L_e / (Rc + r_b), the largest the loop can have
     tau_max = 1e3 * g.inductance_h / (g.coil_resistance_ohm + rs.thesis_circuit().battery_resistance_ohm)
-    assert (ind["tau_charging_min_re_ms"] <= tau_max + 1e-9).all()
-    assert ind.loc[9.0, "tau_charging_min_re_ms"] > 0.9 * tau_max
-    # the lag matters at wheel hop and not at the body mode
+    assert (ind["tau_charging_max_ms"] <= tau_max + 1e-9).all() and ind.loc[9.0, "tau_charging_max_ms"] > 0.9 * tau_max
+    # in shunt tau = L_e c / k^2 with c the damping asked for: small in compression, several ms in rebound,
+    # where the law (2.4.24) is stiffer; c never exceeds the law's steepest slope
+    k2 = g.motor_constant ** 2
+    assert ind.loc[9.0, "tau_shunt_compression_max_ms"] < 1.0 < ind.loc[9.0, "tau_shunt_rebound_max_ms"]
+    c_max = rs.ContinuousAsymmetricLaw().max_slope()
+    assert ind.loc[9.0, "tau_shunt_rebound_max_ms"] <= 1e3 * g.inductance_h * c_max / k2 + 1e-9
+    # the lag matters at wheel hop and not at the body mode, on the force more than on the ride
     assert ind.loc[9.0, "tracking_rel_inductive"] > 3 * ind.loc[1.0, "tracking_rel_inductive"]
+    assert (ind["acc_trans_change"].abs() < ind["tracking_rel_inductive"]).all()
+
+
+def test_inductance_road_effect_is_small_on_ride_and_harvest():
+    eff = thesis.inductance_road_effect()
+    # the force misses its target by 20-30 % RMS on the city road at 50 km/h ...
+    assert (eff["tracking_rel_inductive"] > 0.1).all()
+    # ... while ride, road load and harvest move by a few % (measured 3-6 %): the order is the claim
+    for col in ("rms_acc_mps2_change", "dlc_change", "mean_pob_w_change"):
+        assert (eff[col].abs() < 0.1).all() and (eff[col].abs() > 1e-3).all(), col
+    # the larger inductance (T_d Rc) moves every one of them more
+    assert (eff.loc["td_rc"].filter(like="_change").abs() > eff.loc["n2p"].filter(like="_change").abs()).all()
 
 
 def test_comparison_caption_says_it_is_at_the_thesis_parameters(table):

@@ -116,6 +116,11 @@ class VehicleParams(_Validated):
         return (self.ms_kg + self.mu_kg) * self.g_mps2
 
 
+#: the two readings of the coil inductance offered (:attr:`GeneratorParams.coil_inductance_h`)
+INDUCTANCE_MODELS = {"n2p": "L_e = N^2 P from the coil geometry, (2.4.28)/(2.4.30)",
+                     "td_rc": "L_e = T_d Rc with the quoted T_d and the stated Rc, (2.4.27)"}
+
+
 @dataclass(frozen=True)
 class GeneratorParams(_Validated):
     """Linear DC generator, moving magnet (thesis Table 2.4, section 2.4.2).
@@ -136,7 +141,8 @@ class GeneratorParams(_Validated):
     coil_resistance_ohm: float = 11.24  #: Rc, ohm
     fill_factor: float = 0.7  #: Psi, eq. (2.4.1); value of section 2.4.5
     delay_time_s: float = 0.025  #: T_d, electrical time constant quoted in 2.4.5
-    inductance: bool = False  #: model the coil inductance L_e = T_d * Rc
+    inductance: bool = False  #: model the coil inductance L_e as a state (see :attr:`inductance_h`)
+    inductance_model: str = "n2p"  #: "n2p": L_e = N^2 P (2.4.28), "td_rc": L_e = T_d Rc (2.4.27)
 
     _POSITIVE = {
         "wire_area_m2": "wire cross-section A, m^2",
@@ -158,6 +164,9 @@ class GeneratorParams(_Validated):
         if self.fill_factor > 1.0:
             raise ParameterError(f"fill_factor (fill factor Psi, -) = {self.fill_factor:g}: must be in (0, 1]")
         object.__setattr__(self, "inductance", bool(self.inductance))
+        if self.inductance_model not in INDUCTANCE_MODELS:
+            raise ParameterError(f"inductance_model = {self.inductance_model!r}: must be one of "
+                                 f"{tuple(INDUCTANCE_MODELS)} ({'; '.join(INDUCTANCE_MODELS.values())})")
 
     @property
     def motor_constant(self) -> float:
@@ -165,9 +174,30 @@ class GeneratorParams(_Validated):
         return self.flux_density_t * self.wire_length_m * self.magnet_length_m / self.coil_length_m
 
     @property
+    def n_turns(self) -> float:
+        """N = Lc Tc Psi / A, eq. (2.4.1)."""
+        return self.coil_length_m * self.coil_thickness_m * self.fill_factor / self.wire_area_m2
+
+    @property
+    def coil_inductance_h(self) -> float:
+        """The coil's inductance L_e in H by :attr:`inductance_model`, whether or not it is modelled.
+
+        * ``"n2p"`` (default): L_e = N^2 P (2.4.28) with the permeance P = A_g mu0 / L_g (2.4.30),
+          A_g = pi Rave^2 and L_g = Lc, the assumptions of (2.4.31): 0.194 H. This is the coil's own
+          inductance from its geometry, the one from which (2.4.29)-(2.4.31) derive T_d = 25.6 ms.
+        * ``"td_rc"``: L_e = T_d Rc (2.4.27) with the quoted T_d = 25 ms and the stated Rc = 11.24 ohm:
+          0.281 H. It mixes a T_d derived with the geometric Rc (7.57 ohm, from L = 2 pi Rave N) with
+          the stated Rc of Table 2.4 (erratum E10), so it is 1.45 times N^2 P.
+        """
+        if self.inductance_model == "td_rc":
+            return self.delay_time_s * self.coil_resistance_ohm
+        permeance = math.pi * self.mean_radius_m**2 * MU0_H_PER_M / self.coil_length_m  # (2.4.30), L_g = Lc
+        return self.n_turns**2 * permeance
+
+    @property
     def inductance_h(self) -> float:
-        """L_e = T_d Rc in H (eq. 2.4.27), or 0 when inductance is off."""
-        return self.delay_time_s * self.coil_resistance_ohm if self.inductance else 0.0
+        """L_e in H when the inductance is modelled (``inductance=True``), else 0."""
+        return self.coil_inductance_h if self.inductance else 0.0
 
 
 @dataclass(frozen=True)

@@ -222,36 +222,68 @@ def policy_comparison(road, speeds_kmh=(10.0, 30.0, 50.0, 80.0)) -> pd.DataFrame
             rows.append(row)
     return pd.DataFrame(rows).set_index(["law", "speed_kmh"])
 
-def inductance_study(freqs_hz=(1.0, 9.0), amplitude_m: float = 0.01) -> pd.DataFrame:
-    """What the coil inductance L_e = T_d Rc (T_d = 25 ms) does to the controlled damper (sine).
+def inductance_study(freqs_hz=(1.0, 9.0), amplitude_m: float = 0.01, models=("n2p", "td_rc")) -> pd.DataFrame:
+    """What the coil inductance does to the controlled damper (sine), for each inductance model.
 
-    Columns: peak force and mean POB with and without inductance, the force-tracking error
-    (RMS of F - F* over RMS F*), and the electrical time constant L_e / R_total in shunt at
-    the largest Re reached and in charging at the smallest Re reached.
+    One row per (inductance model, frequency): the inductance ``le_h``; peak force, acceleration
+    transmissibility and mean POB without and with the inductance, and their relative changes; the
+    force-tracking error (RMS of F - F* over RMS F*); the electrical time constants L_e / R_loop at
+    the largest they reach in the steady state: in charging (at the smallest Re) and in shunt,
+    separately in compression and in rebound (tau = L_e c / k^2 there, c the damping the law asks).
     """
     from .metrics import steady_window
 
     g0 = thesis_generator()
-    g1 = thesis_generator(inductance=True)
+    rb = thesis_circuit().battery_resistance_ohm
     rows = []
-    for f in freqs_hz:
-        road = SineRoad(amplitude_m, f)
-        r0 = simulate(road, D.regenerative(), None, 20.0, generator=g0)
-        r1 = simulate(road, D.regenerative(), None, 20.0, generator=g1)
-        m0, m1 = r0.metrics(), r1.metrics()
-        w = steady_window(r1)
-        err = w["force_n"] - w["target_n"]
-        ch = w["mode"] == 1
-        le = g1.inductance_h
-        tau_ch = le / (g1.coil_resistance_ohm + w["re_ohm"][ch].min() + thesis_circuit().battery_resistance_ohm) if ch.any() else np.nan
-        tau_sh = le / (g1.coil_resistance_ohm + w["re_ohm"][~ch].max()) if (~ch).any() else np.nan
-        rows.append({"freq_hz": f, "peak_force_ideal_n": m0["peak_force_n"], "peak_force_inductive_n": m1["peak_force_n"],
-                     "mean_pob_ideal_w": m0["mean_pob_w"], "mean_pob_inductive_w": m1["mean_pob_w"],
-                     "acc_trans_ideal": m0["acc_trans"], "acc_trans_inductive": m1["acc_trans"],
-                     "tracking_rel_inductive": float(np.sqrt(np.mean(err**2)) / np.sqrt(np.mean(w["target_n"] ** 2))),
-                     "tau_charging_min_re_ms": 1e3 * tau_ch, "tau_shunt_max_re_ms": 1e3 * tau_sh,
-                     "omega_tau_charging": 2 * math.pi * f * tau_ch})
-    return pd.DataFrame(rows).set_index("freq_hz")
+    for model in models:
+        g1 = thesis_generator(inductance=True, inductance_model=model)
+        le, rc = g1.inductance_h, g1.coil_resistance_ohm
+        for f in freqs_hz:
+            road = SineRoad(amplitude_m, f)
+            m0 = simulate(road, D.regenerative(), None, 20.0, generator=g0).metrics()
+            r1 = simulate(road, D.regenerative(), None, 20.0, generator=g1)
+            m1 = r1.metrics()
+            w = steady_window(r1)
+            err = w["force_n"] - w["target_n"]
+            ch = w["mode"] == 1
+            comp, reb = ~ch & (w["zdot_mps"] > 0), ~ch & (w["zdot_mps"] < 0)
+
+            def tau_ms(sel, extra):
+                return 1e3 * le / (rc + w["re_ohm"][sel].min() + extra) if sel.any() else np.nan
+
+            tau_ch = tau_ms(ch, rb)
+            rows.append({"inductance_model": model, "freq_hz": f, "le_h": le,
+                         "peak_force_ideal_n": m0["peak_force_n"], "peak_force_inductive_n": m1["peak_force_n"],
+                         "acc_trans_ideal": m0["acc_trans"], "acc_trans_inductive": m1["acc_trans"],
+                         "acc_trans_change": m1["acc_trans"] / m0["acc_trans"] - 1.0,
+                         "mean_pob_ideal_w": m0["mean_pob_w"], "mean_pob_inductive_w": m1["mean_pob_w"],
+                         "mean_pob_change": m1["mean_pob_w"] / m0["mean_pob_w"] - 1.0,
+                         "tracking_rel_inductive": float(np.sqrt(np.mean(err**2)) / np.sqrt(np.mean(w["target_n"] ** 2))),
+                         "tau_charging_max_ms": tau_ch, "omega_tau_charging": 2 * math.pi * f * tau_ch / 1e3,
+                         "tau_shunt_compression_max_ms": tau_ms(comp, 0.0), "tau_shunt_rebound_max_ms": tau_ms(reb, 0.0)})
+    return pd.DataFrame(rows).set_index(["inductance_model", "freq_hz"])
+
+
+def inductance_road_effect(speed_kmh: float = 50.0, models=("n2p", "td_rc")) -> pd.DataFrame:
+    """The inductance's effect on the ride, the road load and the harvest on the city stand-in.
+
+    One row per inductance model: RMS acceleration, DLC and mean POB without and with the
+    inductance (continuous asymmetric damper, feasible policy), and the relative changes.
+    """
+    road = city_road()
+    ideal = simulate(road, D.regenerative(), speed_kmh, generator=thesis_generator()).metrics()
+    rows = []
+    for model in models:
+        m = simulate(road, D.regenerative(), speed_kmh,
+                     generator=thesis_generator(inductance=True, inductance_model=model)).metrics()
+        row = {"inductance_model": model}
+        for col in ("rms_acc_mps2", "dlc", "mean_pob_w", "tracking_rel"):
+            row[f"{col}_ideal"], row[f"{col}_inductive"] = ideal[col], m[col]
+            if col != "tracking_rel":
+                row[f"{col}_change"] = m[col] / ideal[col] - 1.0
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("inductance_model")
 
 
 def workbook_values(st: Studies) -> dict:
