@@ -10,7 +10,7 @@ from regen_suspension import _layout as L
 from regen_suspension.metrics import energy_balance
 from regen_suspension.model import make_rhs
 from regen_suspension.roads import MeasuredRoad
-from regen_suspension.simulation import prepare_case, run_many
+from regen_suspension.simulation import prepare_case, run_cases, run_many
 
 
 def _step_road(height_m=0.02, ramp_m=0.3, at_m=5.0, length_m=40.0, dx=0.01):
@@ -194,3 +194,20 @@ def test_sweep_keeps_finished_cases_when_one_fails():
     assert list(df["error"] == "") == [True, False, True]
     assert "bad" in df.loc[1, "error"] and "diverged" in df.loc[1, "error"]
     assert np.isfinite(df.loc[[0, 2], "acc_trans"]).all() and math.isnan(df.loc[1, "acc_trans"])
+
+
+def test_balanced_batches_give_the_results_of_single_runs():
+    # the cases of one batch are shared among the cores longest first (LPT); each case must come out
+    # bit-identical to a run of its own, whatever worker ran it and whatever ran beside it
+    from regen_suspension.simulation import balance
+
+    order, bounds = balance([10, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1], 2)
+    loads = [sum([10, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1][c] for c in order[bounds[w]:bounds[w + 1]]) for w in range(2)]
+    assert sorted(order.tolist()) == list(range(11)) and loads == [10, 10]
+    road = rs.city_road(length_m=300.0)
+    cases = [prepare_case(road, rs.regenerative(), 20.0, 20.0)] + \
+        [prepare_case(rs.SineRoad(0.01, f), rs.conventional(), None, 3.0) for f in (1.0, 3.0, 9.0)]
+    together = [rec.copy() for _, rec, _ in run_cases(cases)]
+    for case, rec in zip(cases, together):
+        (_, alone, _), = run_cases([case])
+        assert np.array_equal(alone, rec)

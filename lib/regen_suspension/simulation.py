@@ -55,7 +55,6 @@ MAX_INPUT_HZ = 500.0
 #: Largest memory one case may need, MB (``max_memory_mb`` of :func:`simulate`): estimated before anything
 #: is allocated, from the number of steps, the recorded samples and the road samples.
 MAX_MEMORY_MB = 2000.0
-BYTES_PER_RECORD = 8 * (2 * 14 + 12)  # kernel buffer (14 channels) + Run's copies + 12 derived channels
 
 #: recorded channels, in kernel order, with units
 CHANNELS = (
@@ -75,6 +74,7 @@ CHANNELS = (
     ("road_mps", "road rate dxo/dt, m/s"),
 )
 N_CH = len(CHANNELS)
+BYTES_PER_RECORD = 8 * (2 * N_CH + 12)  # the kernel's buffer, Run's copies of it and 12 derived channels
 
 
 class SimulationError(RuntimeError):

@@ -1,12 +1,13 @@
 """Slider panels for the chapter notebooks (ipywidgets).
 
-Each panel holds its controls, a matplotlib :class:`~matplotlib.figure.Figure`
-drawn with the Agg canvas, and an :class:`ipywidgets.Image` showing it. A
-change of any control (sliders use ``continuous_update=False``, so the model
-is solved once per release of the handle) calls :meth:`Panel.update`, which
-recomputes, updates the artists in place and replaces the image bytes. The
-panel also keeps its last result in ``panel.result`` so notebooks and tests
-can read numbers, never only look at pixels.
+Each panel holds its controls and two matplotlib figures drawn with the Agg
+canvas, each shown by an :class:`ipywidgets.Image`. A change of any control
+(sliders use ``continuous_update=False``, so the model is solved once per
+release of the handle) calls :meth:`Panel.update`, which recomputes, updates
+the artists in place and replaces the image bytes of the figures whose content
+changed. The status line names the values in use, the result and the time the
+update took. The panel also keeps its last result in ``panel.result`` so
+notebooks and tests can read numbers, never only look at pixels.
 
 A control that cannot act for the current choice (Re for a damper whose
 controller sets Re, B for the conventional damper) is disabled, and a one-line
