@@ -95,7 +95,9 @@ def _effect(args):
 
 def test_every_parameter_changes_an_output_of_its_notebook(made, tmp_path):
     jobs = {}
-    for name in batch.CHAPTERS:
+    # the notebooks whose parameters act late go first, so the pool's last job is a short one
+    for name in sorted(batch.CHAPTERS, key=("03_ride_and_tire_loads", "05_feasibility_summary",
+                                            "04_energy_regeneration", "02_regenerative_damper").index):
         nb = batch.NOTEBOOK_DIR / f"{name}.ipynb"
         params = set(batch.notebook_parameters(nb)) - {"out_dir"}  # out_dir: the tests above
         assert params == set(VARIANTS), f"{name}: a parameter without a test value"
@@ -108,7 +110,7 @@ def test_every_parameter_changes_an_output_of_its_notebook(made, tmp_path):
                                                    made / ".staging" / "02_regenerative_damper")
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:  # one kernel per core
-        results = dict(zip(jobs, pool.map(_effect, jobs.values())))
+        results = dict(zip(jobs, pool.map(_effect, jobs.values(), chunksize=1)))
     assert results.pop(("02_regenerative_damper", "control")) is None, "a rerun with the defaults changed an output"
     idle = sorted(k for k, v in results.items() if v is None)
     assert not idle, f"parameters that change no output: {idle}"

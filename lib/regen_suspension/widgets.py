@@ -156,6 +156,8 @@ class Panel:
 
     title = "panel"
     N_FIGURES = 2
+    #: one line above each figure (HTML, not drawn: a title's layout is a fifth of a figure's drawing time)
+    captions = ("", "")
 
     def __init__(self, **values):
         self.controls = self.make_controls(**values)
@@ -174,7 +176,9 @@ class Panel:
         rows = [W.HBox([c, self.notes[k]]) for k, c in self.controls.items()]
         half = (len(rows) + 1) // 2
         columns = W.HBox([W.VBox(rows[:half]), W.VBox(rows[half:])])
-        self.widget = W.VBox([W.HTML(f"<b>{self.title}</b>"), columns, self.status, W.HBox(self.images)])
+        figures = [W.VBox([W.HTML(f"<div style='text-align:center'>{html.escape(c)}</div>"), im])
+                   for c, im in zip(self.captions, self.images)]
+        self.widget = W.VBox([W.HTML(f"<b>{self.title}</b>"), columns, self.status, W.HBox(figures)])
         self.update()
         self.first_state = (self.values(), self.pngs)
 
@@ -259,8 +263,9 @@ class Panel:
     def snapshot_html(self) -> str:
         """The panel's first state as static HTML: what a reader without a kernel sees."""
         v, pngs = self.first_state
-        imgs = "".join(f"<img alt='panel snapshot' src='data:image/png;base64,{base64.b64encode(p).decode('ascii')}'/>"
-                       for p in pngs)
+        imgs = "".join(f"<figure style='display:inline-block;margin:0 8px'><figcaption>{html.escape(c)}</figcaption>"
+                       f"<img alt='panel snapshot' src='data:image/png;base64,{base64.b64encode(p).decode('ascii')}'/>"
+                       f"</figure>" for c, p in zip(self.captions, pngs))
         return (f"<div class='regen-panel-snapshot'><p><b>{html.escape(self.title)}</b> &mdash; static snapshot of "
                 f"the panel's first state ({html.escape(settings_text(v))}). The sliders are live in JupyterLab: "
                 f"run this notebook there to move them.</p>{imgs}</div>")
@@ -282,6 +287,7 @@ class ForceVelocityPanel(Panel):
     """
 
     title = "F-v characteristic, required Re and the road's operating points"
+    captions = ("Figs. 2.2/2.8/2.9: F-v, and Zdot on the road (grey)", "Re needed by mode (2.4.21)/(2.4.23)")
 
     def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
                       damper="continuous_asymmetric", road="city (stand-in)"):
@@ -324,12 +330,10 @@ class ForceVelocityPanel(Panel):
             }
             a1.set_xlabel("relative velocity $\\dot Z$ (m/s)")
             a1.set_ylabel("damper force (N)")
-            a1.set_title("Figs. 2.2/2.8/2.9: F-v, and Zdot on the road")
             a1h.set_ylabel("share of time (grey)")
             a1h.set_yticks([])
             a2.set_xlabel("relative velocity $\\dot Z$ (m/s)")
             a2.set_ylabel("required $R_e$ ($\\Omega$)")
-            a2.set_title("Re needed by mode (2.4.21)/(2.4.23)")
             for a in (a1, a2):
                 a.grid(alpha=0.3)
                 a.legend(fontsize=LEGEND_PT, loc="upper left")
@@ -359,6 +363,7 @@ class RidePanel(Panel):
     """
 
     title = "Ride and tyre load at the chosen settings"
+    captions = ("Figs. 3.14/3.16: acceleration PSD, 60 s", "Figs. 3.1/3.6: sine 0.01 m")
 
     def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
                       damper="continuous_asymmetric", road="city (stand-in)"):
@@ -410,10 +415,8 @@ class RidePanel(Panel):
                              "rel": a2.plot([], [], label="relative (rattle)")[0], "ax": (a1, a2)}
             a1.set_xlabel("frequency (Hz)")
             a1.set_ylabel("PSD of sprung acceleration ((m/s$^2$)$^2$/Hz)")
-            a1.set_title("Figs. 3.14/3.16: acceleration PSD, 60 s")
             a2.set_xlabel("frequency (Hz)")
             a2.set_ylabel("transmissibility (-)")
-            a2.set_title("Figs. 3.1/3.6: sine 0.01 m")
             a2.legend(fontsize=LEGEND_PT)
             for a in (a1, a2):
                 a.grid(alpha=0.3)
@@ -437,6 +440,7 @@ class EnergyPanel(Panel):
     """Chapter 4: the power split and the efficiency at the chosen speed, Re, B and road factor."""
 
     title = "Power split and regeneration efficiency"
+    captions = ("Figs. 4.1-4.2: power split (mean)", "Figs. 4.5/4.10: efficiency")
 
     def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
                       damper="fixed_re", road="city (stand-in)"):
@@ -465,12 +469,10 @@ class EnergyPanel(Panel):
             a1, a2 = (f.subplots() for f in self.figures)
             bars = a1.bar([lab for _, lab, _ in self.PARTS], vals, color=[c for _, _, c in self.PARTS])
             a1.set_ylabel("mean power (W)")
-            a1.set_title("Figs. 4.1-4.2: power split (mean)")
             a1.tick_params(axis="x", labelsize=9, rotation=15)
             eff = a2.bar(["mean POB/POG", "RMS POB/RMS POG"], [0, 0], color=["tab:blue", "tab:orange"])
             a2.set_ylabel("efficiency (-)")
             a2.set_ylim(0, 1)
-            a2.set_title("Figs. 4.5/4.10: efficiency")
             for a in (a1, a2):
                 a.grid(alpha=0.3, axis="y")
             for f in self.figures:
