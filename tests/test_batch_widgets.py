@@ -1,5 +1,4 @@
 """The papermill wrapper, the committed notebooks and the slider panels (without a browser)."""
-import json
 import shutil
 import subprocess
 import sys

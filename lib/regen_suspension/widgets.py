@@ -187,8 +187,15 @@ class Panel:
         """The PNG bytes the panel shows now, one per figure."""
         return tuple(im.value for im in self.images)
 
-    def make_controls(self, **values) -> dict:
-        raise NotImplementedError
+    #: the damper choices of the damper dropdown, and the one selected first
+    damper_choices = GENERATOR_CHOICES
+    default_damper = "continuous_asymmetric"
+
+    def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0, damper=None,
+                      road="city (stand-in)") -> dict:
+        """Speed, Re, B, road factor, damper and road controls (every panel has them)."""
+        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper or self.default_damper, road,
+                             self.damper_choices)
 
     def inactive(self, v: dict) -> dict:
         """{control name: why it cannot act} for the control values ``v``; those are disabled."""
@@ -289,10 +296,6 @@ class ForceVelocityPanel(Panel):
     title = "F-v characteristic, required Re and the road's operating points"
     captions = ("Figs. 2.2/2.8/2.9: F-v, and Zdot on the road (grey)", "Re needed by mode (2.4.21)/(2.4.23)")
 
-    def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
-                      damper="continuous_asymmetric", road="city (stand-in)"):
-        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road, GENERATOR_CHOICES)
-
     def hints(self, v):
         return {"re_ohm": "dashed curve: the fixed-Re damper at this Re",
                 "speed_kmh": "acts on the histogram of Zdot (60 s run)",
@@ -365,10 +368,11 @@ class RidePanel(Panel):
     title = "Ride and tyre load at the chosen settings"
     captions = ("Figs. 3.14/3.16: acceleration PSD, 60 s", "Figs. 3.1/3.6: sine 0.01 m")
 
-    def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
-                      damper="continuous_asymmetric", road="city (stand-in)"):
+    damper_choices = DAMPER_CHOICES
+
+    def make_controls(self, **values):
         self._sine_cache = {}
-        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road, DAMPER_CHOICES)
+        return super().make_controls(**values)
 
     def inactive(self, v):
         off = {}
@@ -442,9 +446,7 @@ class EnergyPanel(Panel):
     title = "Power split and regeneration efficiency"
     captions = ("Figs. 4.1-4.2: power split (mean)", "Figs. 4.5/4.10: efficiency")
 
-    def make_controls(self, speed_kmh=50.0, re_ohm=40.0, flux_density_t=1.37, road_factor=1.0,
-                      damper="fixed_re", road="city (stand-in)"):
-        return road_controls(speed_kmh, re_ohm, flux_density_t, road_factor, damper, road, GENERATOR_CHOICES)
+    default_damper = "fixed_re"
 
     def inactive(self, v):
         return {} if v["damper"] == "fixed_re" else {"re_ohm": RE_BY_CONTROLLER}
