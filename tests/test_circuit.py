@@ -36,20 +36,20 @@ def _reachable(p, zd, target):
 
 
 @pytest.mark.parametrize("name", LAWS)
-@pytest.mark.parametrize("policy", ["feasible", "thesis"])
+@pytest.mark.parametrize("policy", ["feasible", "voltage_switched"])
 def test_controller_meets_feasible_targets(name, policy, velocities):
     p = pack_params(damper=rs.regenerative(name, policy))
     force, target, cur, re, mode = _eval(p, velocities)
     law_force = rs.regenerative(name).law.force(velocities)
     assert np.array_equal(target, law_force)
     possible, reach = _reachable(p, velocities, target)
-    feasible = ~possible | reach if policy == "thesis" else np.ones_like(reach)
+    feasible = ~possible | reach if policy == "voltage_switched" else np.ones_like(reach)
     # relative 1e-12: the force is k * i with i from Re; only round-off separates it from F*
     assert np.allclose(force[feasible], target[feasible], rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", LAWS)
-@pytest.mark.parametrize("policy", ["feasible", "thesis"])
+@pytest.mark.parametrize("policy", ["feasible", "voltage_switched"])
 def test_re_never_negative(name, policy, velocities):
     p = pack_params(damper=rs.regenerative(name, policy))
     _, _, _, re, _ = _eval(p, velocities)
@@ -63,7 +63,7 @@ def test_re_never_negative(name, policy, velocities):
 @pytest.mark.parametrize("name", LAWS)
 def test_policies_differ_only_where_out_of_reach(name, velocities):
     pf = pack_params(damper=rs.regenerative(name, "feasible"))
-    pt = pack_params(damper=rs.regenerative(name, "thesis"))
+    pt = pack_params(damper=rs.regenerative(name, "voltage_switched"))
     ff, tf, _, _, mf = _eval(pf, velocities)
     ft, _, _, ret, mt = _eval(pt, velocities)
     possible, reach = _reachable(pf, velocities, tf)
@@ -71,7 +71,7 @@ def test_policies_differ_only_where_out_of_reach(name, velocities):
     assert out_of_reach.any(), "the velocity sample must cover the infeasible band"
     same = ~out_of_reach
     assert np.array_equal(ff[same], ft[same]) and np.array_equal(mf[same], mt[same])
-    # out of reach: thesis charges with Re = 0 and delivers less than the target; feasible meets it
+    # out of reach: voltage-switched charges with Re = 0 and delivers less than the target; feasible meets it
     assert np.all(mt[out_of_reach] == L.MODE_CHARGING) and np.all(ret[out_of_reach] == 0.0)
     assert np.all(np.abs(ft[out_of_reach]) < np.abs(tf[out_of_reach]))
     assert np.all(mf[out_of_reach] == L.MODE_SHUNT)
@@ -80,7 +80,7 @@ def test_policies_differ_only_where_out_of_reach(name, velocities):
 
 @pytest.mark.parametrize("name", LAWS + ("fixed_re",))
 def test_power_balance_closes(name, velocities):
-    d = rs.fixed_re(40.0) if name == "fixed_re" else rs.regenerative(name, "thesis")
+    d = rs.fixed_re(40.0) if name == "fixed_re" else rs.regenerative(name, "voltage_switched")
     g, c = rs.thesis_generator(), rs.thesis_circuit()
     p = pack_params(damper=d, generator=g, circuit=c)
     force, _, cur, re, mode = _eval(p, velocities)
@@ -139,7 +139,7 @@ def test_fixed_re_charging_branch():
 
 
 def test_compiled_twins_equal_plain_python(velocities):
-    for d in (rs.conventional(), rs.fixed_re(30.0), *(rs.regenerative(n, pol) for n in LAWS for pol in ("feasible", "thesis"))):
+    for d in (rs.conventional(), rs.fixed_re(30.0), *(rs.regenerative(n, pol) for n in LAWS for pol in ("feasible", "voltage_switched", "as_printed"))):
         p = pack_params(damper=d)
         for z in velocities[::37]:
             py = damper_force(float(z), 0.0, p)
@@ -184,3 +184,49 @@ def test_printed_re_law_is_the_secant_of_the_printed_damper_law():
     # and the two laws differ exactly by the jump of E3: the printed force is off by 2 C4 a2 = -199.9 N
     assert np.allclose(printed_force - law.force(z), 2 * c4 * a2, rtol=1e-12)
     assert np.all(np.abs(re_printed - re_implemented) > 1.0)  # ohm: a real difference, not round-off
+
+
+def test_thesis_policy_name_is_a_deprecated_alias():
+    with pytest.warns(DeprecationWarning, match="'thesis' is deprecated.*'voltage_switched'"):
+        old = rs.regenerative("discontinuous_asymmetric", "thesis")
+    assert old == rs.regenerative("discontinuous_asymmetric", "voltage_switched")
+    with pytest.raises(rs.ParameterError, match="policy = 'printed': must be one of"):
+        rs.regenerative("discontinuous_asymmetric", "printed")
+
+
+@pytest.mark.parametrize("name", LAWS)
+def test_as_printed_policy_follows_the_printed_equations(name, velocities):
+    """(2.4.22)/(2.4.23) literally: Re = [k (k - E_ch) - (Rc + r_b)]/secant, F = k (k - E_ch) Zdot/(Rc + Re + r_b)."""
+    g, c = rs.thesis_generator(), rs.thesis_circuit()
+    p = pack_params(damper=rs.regenerative(name, "as_printed"), generator=g, circuit=c)
+    force, target, cur, re, mode = _eval(p, velocities)
+    k, rc, rb, ech = g.motor_constant, g.coil_resistance_ohm, c.battery_resistance_ohm, c.threshold_v
+    above = np.abs(k * velocities) > ech
+    assert np.array_equal(mode == L.MODE_CHARGING, above)  # charges wherever |E_in| > E_ch: no infeasible band
+    sec = target[above] / velocities[above]
+    # round-off only (1e-12): these are the printed formulas evaluated in SI units
+    assert np.allclose(re[above], (k * (k - ech) - (rc + rb)) / sec, rtol=1e-12)
+    assert np.all(re >= 0.0)
+    assert np.allclose(force[above], k * (k - ech) * velocities[above] / (rc + re[above] + rb), rtol=1e-12)
+    # so the force misses the target by the factor 1 / (1 + (Rc + r_b)(secant - 1)/(k (k - E_ch))), secant in N s/m
+    ratio = 1.0 / (1.0 + (rc + rb) * (sec - 1.0) / (k * (k - ech)))
+    assert np.allclose(force[above] / target[above], ratio, rtol=1e-12)
+    assert 0.7 < ratio.min() < ratio.max() < 1.0  # a few to tens of % below the target, never above
+    shunt = ~above  # in shunt it is the exact (2.4.21)
+    assert np.allclose(force[shunt], target[shunt], rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", LAWS)
+def test_as_printed_power_balance_does_not_close(name, velocities):
+    """The printed (2.4.22) puts E_ch Zdot, not E_ch, across the bridge: E_ch |i| (|Zdot| - 1) is unaccounted for."""
+    g, c = rs.thesis_generator(), rs.thesis_circuit()
+    p = pack_params(damper=rs.regenerative(name, "as_printed"), generator=g, circuit=c)
+    _, _, cur, re, mode = _eval(p, velocities)
+    ps = rs.power_split(g.motor_constant * velocities, cur, re, mode, c, g)
+    missing = ps["pog_w"] - (ps["por_w"] + ps["pdiode_w"] + ps["prb_w"] + ps["pob_w"])
+    from regen_suspension.circuit import as_printed_imbalance_w
+
+    expected = as_printed_imbalance_w(velocities, cur, mode, c)
+    assert np.allclose(missing, expected, rtol=1e-9, atol=1e-9)  # round-off of W-sized terms
+    ch = mode == L.MODE_CHARGING
+    assert np.abs(expected[ch]).max() > 1.0  # not a round-off effect: watts at the velocities sampled

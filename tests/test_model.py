@@ -107,40 +107,74 @@ def test_kernel_matches_solve_ivp_on_the_same_rhs(name, tol):
         assert np.abs(run.cols[col] - sol.y[q]).max() < tol * scale, col
 
 
-CONVERGENCE_CASES = [
-    ("sine 1 Hz, continuous asymmetric", lambda: (rs.SineRoad(0.01, 1.0), rs.regenerative(), None, 20.0)),
-    ("sine 9 Hz, continuous asymmetric (lift-off)", lambda: (rs.SineRoad(0.01, 9.0), rs.regenerative(), None, 20.0)),
-    ("sine 9 Hz, continuous symmetric (lift-off)", lambda: (rs.SineRoad(0.01, 9.0), rs.regenerative("continuous_symmetric"), None, 20.0)),
-    ("sine 9 Hz, conventional (lift-off)", lambda: (rs.SineRoad(0.01, 9.0), rs.conventional(), None, 20.0)),
-    ("sine 9 Hz, fixed Re 40 ohm", lambda: (rs.SineRoad(0.01, 9.0), rs.fixed_re(40.0), None, 20.0)),
-    ("city 50 km/h, conventional", lambda: (rs.city_road(length_m=400), rs.conventional(), 50.0, None)),
-    ("city 30 km/h, continuous symmetric", lambda: (rs.city_road(length_m=400), rs.regenerative("continuous_symmetric"), 30.0, None)),
-]
-# round-off-level quantities (tracking error ~1e-13 N) have no meaningful relative change
-NOT_CONVERGENCE_METRICS = {"tracking_rms_n", "tracking_rel"}
+def _convergence_cases():
+    """Every damper and every switching policy, on a sine at the body mode and at wheel hop, and on a road."""
+    dampers = [("conventional", rs.conventional), ("fixed Re 40 ohm", lambda: rs.fixed_re(40.0))]
+    for law in ("discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric"):
+        for pol in ("feasible", "voltage_switched", "as_printed"):
+            dampers.append((f"{law} {pol}", lambda law=law, pol=pol: rs.regenerative(law, pol)))
+    cases = []
+    for label, make in dampers:
+        for f in (1.0, 9.0):
+            cases.append((f"sine {f:g} Hz, {label}", lambda make=make, f=f: (rs.SineRoad(0.01, f), make(), None, 20.0, None)))
+        cases.append((f"city 50 km/h, {label}",
+                      lambda make=make: (rs.city_road(length_m=400), make(), 50.0, None, None)))
+    ind = rs.thesis_generator(inductance=True)
+    cases.append(("sine 9 Hz, continuous asymmetric feasible, inductance",
+                  lambda: (rs.SineRoad(0.01, 9.0), rs.regenerative(), None, 20.0, ind)))
+    cases.append(("city 50 km/h, discontinuous asymmetric voltage_switched, inductance",
+                  lambda: (rs.city_road(length_m=400), rs.regenerative("discontinuous_asymmetric", "voltage_switched"),
+                           50.0, None, ind)))
+    return cases
+
+
+CONVERGENCE_CASES = _convergence_cases()
+#: metrics that are themselves a force error relative to the target: their change is judged in absolute terms
+#: against the target's scale (0.1 % of it), since their own relative change divides by a small error (with the
+#: feasible policy the error is round-off, ~1e-13 N, and has no meaningful relative change at all)
+TRACKING_METRICS = {"tracking_rel": None, "tracking_rms_n": "peak_force_n"}
+
+
+#: (case, metric) pairs that do not yet meet the rule, with the cause; asserted as strict xfails below, so a fix shows
+KNOWN_UNRESOLVED = {
+    ("sine 9 Hz, continuous_symmetric voltage_switched", "tracking_rms_n"):
+        "the force error lives in the infeasible band just above the threshold, which Zdot crosses within one "
+        "sample at wheel hop; the estimator does not integrate the error over the band (2.8e-3 of the peak force)",
+    ("sine 9 Hz, continuous asymmetric feasible, inductance", "disp_trans"):
+        "with the inductance di/dt jumps where the current changes sign while charging; that event is not "
+        "located (1.3e-3 at the default step, first order)",
+}
+
+
+def _halved(make):
+    road, damper, speed, dur, gen = make()
+    base = prepare_case(road, damper, speed, dur, generator=gen)
+    a = rs.simulate(road, damper, speed, dur, dt_s=base.dt_s, generator=gen).metrics()
+    b = rs.simulate(road, damper, speed, dur, dt_s=base.dt_s / 2, generator=gen).metrics()
+    return a, b
 
 
 @pytest.mark.parametrize("label, make", CONVERGENCE_CASES, ids=[c[0] for c in CONVERGENCE_CASES])
 def test_halving_the_step_changes_no_metric_by_more_than_0_1_percent(label, make):
-    road, damper, speed, dur = make()
-    base = prepare_case(road, damper, speed, dur)
-    a = rs.simulate(road, damper, speed, dur, dt_s=base.dt_s).metrics()
-    b = rs.simulate(road, damper, speed, dur, dt_s=base.dt_s / 2).metrics()
-    rel = (a / b - 1).abs().drop(NOT_CONVERGENCE_METRICS, errors="ignore").dropna()
+    a, b = _halved(make)
+    known = [m for (c, m) in KNOWN_UNRESOLVED if c == label]
+    a, b = a.drop(known), b.drop(known)
+    for k, scale in TRACKING_METRICS.items():
+        if k in a:
+            ref = 1.0 if scale is None else b[scale]
+            assert abs(a[k] - b[k]) <= 1e-3 * ref, f"{label}: {k} changed by {abs(a[k] - b[k]) / ref:.2e} of its scale"
+    rel = (a / b - 1).abs().drop(list(TRACKING_METRICS), errors="ignore")
+    rel = rel[(a != 0) | (b != 0)].dropna()  # a metric that is 0 at both steps (no lift-off) agrees exactly
     assert len(rel) >= 6  # a real comparison, not an empty one
     assert rel.max() <= 1e-3, f"{label}: {rel.idxmax()} changed by {rel.max():.2e}"
 
 
-def test_thesis_policy_converges_at_first_order():
-    """The thesis policy's force jumps at the threshold (Re clamped at 0): peaks sit on the jump.
-
-    Such metrics converge at first order only, so they are outside the 0.1 % criterion above;
-    this pins the order instead: halving the step halves the change (ratio 2 +- 0.6).
-    """
-    road, d = rs.SineRoad(0.01, 1.0), rs.regenerative("discontinuous_asymmetric", "thesis")
-    m = {dt: rs.simulate(road, d, None, 20.0, dt_s=dt).metrics()["peak_acc_mps2"] for dt in (1e-3, 5e-4, 2.5e-4)}
-    ratio = (m[1e-3] - m[5e-4]) / (m[5e-4] - m[2.5e-4])
-    assert 1.4 < ratio < 2.6
+@pytest.mark.parametrize("label, metric", list(KNOWN_UNRESOLVED), ids=[f"{c}: {m}" for c, m in KNOWN_UNRESOLVED])
+@pytest.mark.xfail(strict=True, reason="known step dependence, see KNOWN_UNRESOLVED")
+def test_known_unresolved_step_dependence(label, metric):
+    a, b = _halved(dict(CONVERGENCE_CASES)[label])
+    scale = b[TRACKING_METRICS[metric]] if TRACKING_METRICS.get(metric) else b[metric]
+    assert abs(a[metric] - b[metric]) <= 1e-3 * abs(scale)
 
 
 def test_inductance_small_time_constant_recovers_ideal_damper():

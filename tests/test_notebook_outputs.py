@@ -21,6 +21,7 @@ from regen_suspension import batch
 
 # a value for every parameter that differs from the default and stays in range
 VARIANTS = {"speed_kmh": 70.0, "re_ohm": 120.0, "flux_density_t": 1.1, "road_factor": 2.0, "seed": 7,
+            "stand_in": "single_slope",
             "figure_formats": "png,svg"}
 TABLES = {"02_regenerative_damper": {"generator_report.csv", "inductance_study.csv", "inductance_road_effect.csv"},
           "03_ride_and_tire_loads": {"ride_speed_sweep.csv", "ride_at_speed.csv", "sine_sweep_conventional.csv"},
@@ -84,7 +85,7 @@ def test_thesis_table_and_policy_and_inductance_tables_come_from_the_notebooks(m
     tab = pd.read_csv(made / "thesis_comparison.csv", index_col=0)
     assert list(tab.index) == list(thesis.thesis_values().index)
     pol = pd.read_csv(made / "policy_comparison.csv", index_col=[0, 1])
-    assert {"charging_fraction_thesis", "charging_fraction_feasible"} <= set(pol.columns)
+    assert {"charging_fraction_voltage_switched", "charging_fraction_feasible"} <= set(pol.columns)
     ind = pd.read_csv(made / "inductance_study.csv", index_col=[0, 1])
     assert {"tau_charging_max_ms", "tau_shunt_compression_max_ms", "tau_shunt_rebound_max_ms"} <= set(ind.columns)
 

@@ -32,11 +32,24 @@ def test_every_quoted_number_has_a_workbook_value(table):
     assert set(table["kind"]) <= {"model", "consistency", "calibration", "road", "literature"}
 
 
-def test_calibration_rows_reproduce_their_targets(table):
-    # the stand-in was fitted to these two numbers with this integrator: agreement to 1e-4
-    # (the fit's own residual is ~1e-15; 1e-4 allows the settle window and float summation order)
-    for i in ("rms_acc_city_10", "rms_acc_city_80"):
-        assert abs(table.loc[i, "rel_diff"]) < 1e-4, i
+def test_calibration_rows_are_the_stored_fit(table):
+    # the four calibration rows are the ensemble means the fit stored, from the same runs: round-off (1e-9)
+    stored = json.loads((data_dir() / "city_road_standin.json").read_text())
+    for t in stored["targets"]:
+        assert table.loc[t["id"], "kind"] == "calibration"
+        assert table.loc[t["id"], "workbook_value"] == pytest.approx(t["ensemble_mean"], rel=1e-9), t["id"]
+    # every road row carries its interval and says which road it used
+    road_rows = table["kind"].isin(["road", "calibration"])
+    assert (table.loc[road_rows, "road"].str.contains("two-slope stand-in, mean of 8 seeds")).all()
+    assert (table.loc[road_rows & table["workbook_value"].notna(), "ci95_low"].notna()).all()
+
+
+def test_verdict_follows_the_rule(table):
+    within = table["rel_diff"].abs() <= 0.10
+    inside = (table["ci95_low"] <= table["thesis_value"]) & (table["thesis_value"] <= table["ci95_high"])
+    in_range = table["in_range"] == 1.0
+    assert (table["agrees"] == (within | inside | in_range)).all()
+    assert table["verdict"].str.match("agrees|differs").all()
 
 
 def test_model_rows_against_thesis(table):
@@ -46,14 +59,33 @@ def test_model_rows_against_thesis(table):
     assert abs(table.loc["knee_force_comp_n", "rel_diff"]) < 1e-4 and abs(table.loc["knee_force_reb_n", "rel_diff"]) < 1e-4
 
 
-def test_stored_calibration_is_rederived_by_its_code():
+def test_stored_calibration_is_reproduced_by_its_road():
     stored = json.loads((data_dir() / "city_road_standin.json").read_text())
-    fresh = calibration.fit(stored["length_m"], stored["seed"])
-    # root finder xtol 1e-10 on log Gd and w; 1e-6 relative is far above that and far below any effect
-    assert fresh["gd_n0_m3"] == pytest.approx(stored["gd_n0_m3"], rel=1e-6)
-    assert fresh["waviness"] == pytest.approx(stored["waviness"], rel=1e-6)
+    theta = [np.log(stored["gd_n0_m3"]), stored["waviness"], stored["waviness_high"], np.log(stored["break_cpm"])]
+    fresh = calibration.target_values(theta, stored["ensemble_seeds"])
+    # the same road, seeds and integrator: the stored per-seed targets come back to round-off
+    for q, t in enumerate(stored["targets"]):
+        assert np.allclose(fresh[:, q], t["per_seed"], rtol=1e-9), t["id"]
+        assert t["ensemble_mean"] == pytest.approx(fresh[:, q].mean(), rel=1e-9)
+    assert len(stored["ensemble_seeds"]) >= 8
     assert stored["iso8608_class"] == rs.roads.iso8608_class_of(stored["gd_n0_m3"])
     assert "NOT measured data" in stored["description"]
+    ident = stored["identifiability"]
+    assert np.isfinite(ident["condition_number"]) and len(ident["singular_values"]) == 4
+    # the road is the one city_road() builds
+    city = rs.city_road()
+    assert city.two_slope and city.break_cpm == stored["break_cpm"] and city.waviness_high == stored["waviness_high"]
+
+
+def test_single_slope_stand_in_is_kept_by_name():
+    old = json.loads((data_dir() / "city_road_standin_single_slope.json").read_text())
+    road = rs.city_road(stand_in="single_slope")
+    assert not road.two_slope and road.waviness == old["waviness"] and "single-slope" in road.name
+    # its own calibration: 0.35 and 1.45 m/s^2 on seed 2008, to the stored root-finder precision
+    got = rs.speed_sweep([10.0, 80.0], road, "conventional")["rms_acc_mps2"].to_numpy()
+    assert np.allclose(got, [old["achieved_rms_acc_mps2"]["10"], old["achieved_rms_acc_mps2"]["80"]], rtol=1e-6)
+    with pytest.raises(rs.ParameterError, match="stand_in = 'measured': must be one of"):
+        rs.city_road(stand_in="measured")
 
 
 def test_errata_point_at_existing_tests():
@@ -75,9 +107,9 @@ def test_format_table_prints_every_row(table):
 def test_thesis_policy_charges_more_and_tracks_worse(studies):
     pol = studies.policy_comparison(speeds_kmh=(10.0, 50.0))
     # for the same state the thesis policy charges in a superset of the feasible policy's states
-    assert (pol["charging_fraction_thesis"] > pol["charging_fraction_feasible"]).all()
+    assert (pol["charging_fraction_voltage_switched"] > pol["charging_fraction_feasible"]).all()
     # the feasible policy meets the target to round-off; the thesis policy misses it by design
-    assert (pol["tracking_rel_feasible"] < 1e-9).all() and (pol["tracking_rel_thesis"] > 1e-3).all()
+    assert (pol["tracking_rel_feasible"] < 1e-9).all() and (pol["tracking_rel_voltage_switched"] > 1e-3).all()
 
 
 @pytest.mark.parametrize("model, le_h", [("n2p", 0.1934), ("td_rc", 0.281)])

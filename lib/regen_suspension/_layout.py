@@ -44,7 +44,8 @@ CHARGING = 31  # 1.0: switch may go to A-B; 0.0: shunt only
 RE_FIXED = 32  # external resistance of the fixed-Re damper, ohm
 INV_MS = 33  # 1/Ms, 1/kg (precomputed: the core multiplies instead of dividing)
 INV_MU = 34  # 1/Mu, 1/kg
-N_PARAMS = 35
+FORCE_MODE = 35  # 0: the controller chooses the mode; 1: shunt held; 2: charging held (event location)
+N_PARAMS = 36
 
 # damper kinds
 KIND_LAW = 0  # passive damper that follows its law directly (conventional, linear)
@@ -59,9 +60,15 @@ LAW_CONT_SYM = 3  # (2.4.25)
 
 # switching policies of the controller
 POLICY_FEASIBLE = 0
-POLICY_THESIS = 1
+POLICY_VOLTAGE_SWITCHED = 1  # charge whenever |E_in| > E_ch, Re clamped at 0
+POLICY_AS_PRINTED = 2  # (2.4.22)/(2.4.23) as printed (dimensionally inconsistent, erratum E6)
 
 # circuit modes (recorded channel "mode")
 MODE_PASSIVE = -1  # not an electrical damper
 MODE_SHUNT = 0  # switch A-C
 MODE_CHARGING = 1  # switch A-B
+
+# values of p[FORCE_MODE]: the integrator holds a mode up to a located switch (smooth extension)
+FORCE_NONE = 0
+FORCE_SHUNT = 1
+FORCE_CHARGING = 2

@@ -100,6 +100,7 @@ def _range_checks() -> dict:
         "flux_density_t": lambda v: thesis_generator(flux_density_t=v),
         "road_factor": lambda v: city_road().scaled(v),
         "seed": lambda v: city_road(seed=v),
+        "stand_in": lambda v: city_road(stand_in=v),
         "figure_formats": _check_formats,
     }
 

@@ -22,7 +22,23 @@ Ideal Re controller for a target law F*(Zdot). The printed (2.4.22) and
 Re can never be negative. In charging the largest force is
 ``k (|E_in| - E_ch)/(Rc + r_b)``, which is small just above the threshold.
 The *feasible* policy charges only when that reaches the target; the
-*thesis* policy charges whenever ``|E_in| > E_ch`` and clamps Re at 0.
+*voltage-switched* policy charges whenever ``|E_in| > E_ch`` and clamps Re
+at 0 (the workbook's earlier "thesis" policy).
+
+The *as-printed* policy implements the printed (2.4.22)/(2.4.23) literally,
+as a hypothesis about what the thesis computed: while ``|E_in| > E_ch``
+
+* ``F = k (k - E_ch) Zdot / (Rc + Re + r_b)`` (2.4.22), i.e. the coil current
+  ``i = (k - E_ch) Zdot / (Rc + Re + r_b)``: a volt is subtracted from V s/m;
+* ``Re = [k (k - E_ch) - (Rc + r_b)] / (F*/Zdot)`` (2.4.23): an ohm is
+  subtracted from N ohm s/m.
+
+In SI units k (k - E_ch) = 1.4e5 N ohm s/m is far above Rc + r_b = 13 ohm, so
+Re stays positive, there is no infeasible band, and the force is
+``F* / (1 + (Rc + r_b)(F*/Zdot - 1) / (k (k - E_ch)))`` (secant in N s/m): 9 % below
+the target at a secant of 1000 N s/m, 23 % at 3269 N s/m. The power balance does not close: E_in i - i^2 (Rc + Re + r_b) =
+E_ch |i| |Zdot| (Zdot in m/s) is not the E_ch |i| that the diodes and battery
+take (:func:`as_printed_imbalance_w`).
 
 The scalar functions are plain Python and are compiled unchanged by
 :mod:`regen_suspension.simulation`.
@@ -54,29 +70,42 @@ def controller_setting(zd, p):
     :data:`MODE_CHARGING`; ``target_n`` is F*(zd) (NaN for the fixed-Re
     damper, whose Re is constant and whose mode follows the thesis rule
     ``|E_in| > E_ch``).
+
+    With ``p[FORCE_MODE]`` set the mode is held whatever zd is, and Re follows
+    that mode's formula: the smooth continuation of the mode past its switch,
+    with which the integrator reaches a located switch (the physics never
+    sets it).
     """
     k = p[L.K_MOTOR]
     rc = p[L.RC]
     rb = p[L.R_B]
     ech = p[L.E_B] + p[L.E_D]
     ein_abs = abs(k * zd)
+    held = p[L.FORCE_MODE]
     above = p[L.CHARGING] > 0.5 and ein_abs > ech
     if p[L.KIND] == L.KIND_FIXED_RE:
-        if above:
+        charging = above if held == L.FORCE_NONE else held == L.FORCE_CHARGING
+        if charging:
             return L.MODE_CHARGING, p[L.RE_FIXED], math.nan
         return L.MODE_SHUNT, p[L.RE_FIXED], math.nan
     target = target_force(zd, p)
     f_abs = abs(target)
-    if above:
-        drive = k * (ein_abs - ech)  # k (|E_in| - E_ch), N ohm
-        if p[L.POLICY] == L.POLICY_THESIS or drive >= f_abs * (rc + rb):
-            if f_abs > 0.0:
-                re = drive / f_abs - rc - rb  # charging form of (2.4.23), erratum E6
-            else:
-                re = RE_OPEN_OHM
-            if re < 0.0:
-                re = 0.0  # target out of reach: thesis policy clamps Re at 0
-            return L.MODE_CHARGING, re, target
+    drive = k * (ein_abs - ech)  # k (|E_in| - E_ch), N ohm
+    if held == L.FORCE_NONE:
+        charging = above and (p[L.POLICY] != L.POLICY_FEASIBLE or drive >= f_abs * (rc + rb))
+    else:
+        charging = held == L.FORCE_CHARGING
+    if charging:
+        if p[L.POLICY] == L.POLICY_AS_PRINTED:
+            # (2.4.23) as printed, every line: [k (k - E_ch) - (Rc + r_b)] / secant (dimensionally inconsistent)
+            re = (k * (k - ech) - (rc + rb)) / target_secant(zd, p)
+        elif f_abs > 0.0:
+            re = drive / f_abs - rc - rb  # charging form of (2.4.23), erratum E6
+        else:
+            re = RE_OPEN_OHM
+        if re < 0.0:
+            re = 0.0  # target out of reach: the voltage-switched policy clamps Re at 0
+        return L.MODE_CHARGING, re, target
     if abs(zd) > 1e-6:
         re = k * k * abs(zd) / f_abs - rc  # shunt form of (2.4.21): Re = k^2 |Zdot| / |F*| - Rc
     else:
@@ -96,6 +125,8 @@ def loop_resistance(mode, re, p):
 def quasi_static_current(zd, mode, re, p):
     """Coil current in A without inductance, for the given mode and Re."""
     ein = p[L.K_MOTOR] * zd
+    if mode == L.MODE_CHARGING and p[L.POLICY] == L.POLICY_AS_PRINTED and p[L.KIND] == L.KIND_CONTROLLED:
+        return (p[L.K_MOTOR] - p[L.E_B] - p[L.E_D]) * zd / loop_resistance(mode, re, p)  # (2.4.22) as printed
     if mode == L.MODE_CHARGING:
         ech = p[L.E_B] + p[L.E_D]
         return _sign(ein) * (abs(ein) - ech) / loop_resistance(mode, re, p)
@@ -114,6 +145,8 @@ def current_rate(zd, i, mode, re, p):
         return 0.0
     ein = p[L.K_MOTOR] * zd
     v = ein - loop_resistance(mode, re, p) * i
+    if mode == L.MODE_CHARGING and p[L.POLICY] == L.POLICY_AS_PRINTED and p[L.KIND] == L.KIND_CONTROLLED:
+        return (v - (p[L.E_B] + p[L.E_D]) * zd) / le  # the driving voltage of (2.4.22): (k - E_ch) Zdot
     if mode == L.MODE_CHARGING:
         s = _sign(i)
         if s == 0.0:
@@ -185,6 +218,17 @@ def power_split(ein_v, current_a, re_ohm, mode, circuit, generator):
     pob_rated = np.where(charging, circuit.rated_voltage_v * np.abs(i), 0.0)
     return {"pog_w": pog, "por_w": por, "pdiode_w": pdiode, "prb_w": prb, "pob_w": pob, "pob_rated_w": pob_rated,
             "pog_minus_por_w": pog - por}
+
+
+def as_printed_imbalance_w(zdot_mps, current_a, mode, circuit):
+    """Power the as-printed (2.4.22) circuit fails to account for, W (0 in shunt).
+
+    POG - POR - P_diode - P_rb - POB = E_ch |i| (|Zdot| - 1), with Zdot in m/s: the printed equation
+    puts E_ch Zdot, not E_ch, across the bridge and the battery.
+    """
+    z = np.asarray(zdot_mps, float)
+    i = np.asarray(current_a, float)
+    return np.where(np.asarray(mode) == L.MODE_CHARGING, circuit.threshold_v * np.abs(i) * (np.abs(z) - 1.0), 0.0)
 
 
 def required_re(zdot_mps, law, generator, circuit):

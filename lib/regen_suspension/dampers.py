@@ -267,7 +267,11 @@ DAMPER_NAMES = (
     "fixed_re",
     "linear",
 )
-POLICIES = ("feasible", "thesis")
+POLICIES = ("feasible", "voltage_switched", "as_printed")
+#: old policy names still accepted, with a DeprecationWarning, for one release
+POLICY_ALIASES = {"thesis": "voltage_switched"}
+_POLICY_CODES = {"feasible": L.POLICY_FEASIBLE, "voltage_switched": L.POLICY_VOLTAGE_SWITCHED,
+                 "as_printed": L.POLICY_AS_PRINTED}
 
 
 @dataclass(frozen=True)
@@ -285,6 +289,14 @@ class Damper:
     re_ohm: float = 0.0
 
     def __post_init__(self):
+        if self.policy in POLICY_ALIASES:
+            import warnings
+
+            new = POLICY_ALIASES[self.policy]
+            warnings.warn(f"policy = {self.policy!r} is deprecated and will be removed in the next release; "
+                          f"it is {new!r} (charge whenever |E_in| > E_ch, Re clamped at 0)", DeprecationWarning,
+                          stacklevel=4)
+            object.__setattr__(self, "policy", new)
         if self.policy not in POLICIES:
             raise ParameterError(f"policy = {self.policy!r}: must be one of {POLICIES}")
         if self.kind == L.KIND_FIXED_RE:
@@ -301,7 +313,7 @@ class Damper:
         """Write the damper selection and law into a flat parameter vector."""
         p[L.KIND] = self.kind
         p[L.LAW] = self.law.code
-        p[L.POLICY] = L.POLICY_THESIS if self.policy == "thesis" else L.POLICY_FEASIBLE
+        p[L.POLICY] = _POLICY_CODES[self.policy]
         p[L.RE_FIXED] = self.re_ohm
         self.law.fill(p)
 
@@ -338,11 +350,16 @@ def regenerative(name: str = "continuous_asymmetric", policy: str = "feasible", 
     ----------
     name : {"discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric"}
         Which target law: (2.2.1), (2.4.24) or (2.4.25).
-    policy : {"feasible", "thesis"}
+    policy : {"feasible", "voltage_switched", "as_printed"}
         ``"feasible"`` (default) charges only when the target force can be
-        reached while charging, and otherwise stays in shunt; ``"thesis"``
-        charges whenever ``|E_in| > E_ch`` and clamps Re at 0 when the target
-        is out of reach.
+        reached while charging, and otherwise stays in shunt;
+        ``"voltage_switched"`` charges whenever ``|E_in| > E_ch`` and clamps Re
+        at 0 when the target is out of reach (``"thesis"`` is its deprecated
+        old name); ``"as_printed"`` charges whenever ``|E_in| > E_ch`` with the
+        circuit and Re of the printed (2.4.22)/(2.4.23), which are
+        dimensionally inconsistent (erratum E6): a hypothesis about what the
+        thesis computed, not a physical circuit (its power balance does not
+        close; see :func:`regen_suspension.circuit.as_printed_imbalance_w`).
     law : optional
         Override the law's coefficients.
     """
@@ -357,7 +374,7 @@ def fixed_re(re_ohm: float) -> Damper:
     Below the charging threshold it is the linear damper ``c = k^2/(Rc + Re)``;
     above it the switch goes to A-B, as the thesis's rule says.
     """
-    return Damper("fixed_re", L.KIND_FIXED_RE, LinearLaw(1.0), "thesis", re_ohm)
+    return Damper("fixed_re", L.KIND_FIXED_RE, LinearLaw(1.0), "voltage_switched", re_ohm)
 
 
 def damper(name: str, policy: str = "feasible", re_ohm: float | None = None) -> Damper:

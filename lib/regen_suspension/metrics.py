@@ -71,7 +71,7 @@ def contact_margin(w: dict, vehicle) -> np.ndarray:
              + vehicle.ct_ns_per_m * (w["vu_mps"] - w["road_mps"]))
 
 
-def charging_split(w: dict, run):
+def charging_split(w: dict, run, points=None):
     """Share of each sample interval spent charging, from where Zdot crosses the switch points.
 
     The controller is memoryless, so the mode switches at fixed relative
@@ -80,6 +80,10 @@ def charging_split(w: dict, run):
     switch point, and every piece takes the mode the controller gives at its
     midpoint. A shunt band that Zdot crosses within one step (0.12 m/s wide;
     about 1 ms at 9 Hz) is then still seen, which no sample-based margin can do.
+
+    Where the force jumps at the switch Zdot kinks there, and the linear interpolation across the
+    kink places the switch only to first order; intervals of located switches (``points``, from
+    :func:`switch_points`) take the switch from the one-sided quadratic instead.
 
     Returns ``theta``: array of length n - 1 with values in [0, 1].
     """
@@ -116,10 +120,13 @@ def charging_split(w: dict, run):
     mid = ak + 0.5 * (cuts[:, :-1] + cuts[:, 1:]) * (bk - ak)
     on = charging_on[np.searchsorted(zs, mid)]
     theta[k] = np.sum(np.where(on, np.diff(cuts, axis=1), 0.0), axis=1)
+    if points is not None and points[0].size:
+        kk, phi = points
+        theta[kk] = np.where(mode[kk] == L.MODE_CHARGING, phi, 1.0 - phi)
     return theta
 
 
-def switch_aware_mean(x, theta, charging, zero_in_shunt: bool = False) -> float:
+def switch_aware_mean(x, theta, charging, zero_in_shunt: bool = False, points=None) -> float:
     """Time mean of a sampled signal that jumps where the circuit mode switches.
 
     Intervals without a switch use the trapezoid rule. In an interval with
@@ -138,6 +145,11 @@ def switch_aware_mean(x, theta, charging, zero_in_shunt: bool = False) -> float:
     unsampled_shunt = 0.0 * trap if zero_in_shunt else trap
     x_sh = np.where(~ca & ~cb, trap, np.where(~ca, xa, np.where(~cb, xb, unsampled_shunt)))
     seg = np.where(pure, trap, theta * x_ch + (1.0 - theta) * x_sh)
+    if points is not None and points[0].size:
+        # located switches (switch_points): a trapezoid on each side of the switch, up to its limit
+        k, phi = points
+        left, right = _one_sided(x, k, phi)
+        seg[k] = 0.5 * (xa[k] + left) * phi + 0.5 * (right + xb[k]) * (1.0 - phi)
     return float(seg.mean())
 
 
@@ -158,14 +170,80 @@ def peak_re_over_range(run, zd_min: float, zd_max: float, n: int = 501) -> float
     return float(peak_re_map(float(zd_min), float(zd_max), run.case.p, int(n)))
 
 
-def half_peak_to_peak(x) -> float:
-    """(max - min)/2 with refined extremes."""
-    return 0.5 * (refined_extreme(x, True) - refined_extreme(x, False))
+def switch_points(w: dict, run):
+    """Located mode switches between samples: ``(k, phi)``, the switch at sample k + phi (0 < phi < 1).
+
+    Only intervals whose two samples differ in mode and that have three samples of their own mode
+    on each side. Zdot is continuous but kinks at a switch where the force jumps, so the crossing of
+    the switch velocity is found on Zdot extrapolated from the interval's left side by a quadratic
+    through its last three samples.
+    """
+    mode = np.asarray(w["mode"])
+    n = mode.size
+    if n < 7 or not run.damper.is_electrical:
+        return np.empty(0, int), np.empty(0)
+    k = np.nonzero(mode[:-1] != mode[1:])[0]
+    k = k[(k >= 2) & (k + 3 < n)]
+    k = k[(mode[k - 2] == mode[k]) & (mode[k - 1] == mode[k]) & (mode[k + 2] == mode[k + 1]) & (mode[k + 3] == mode[k + 1])]
+    if k.size == 0:
+        return k, np.empty(0)
+    from .simulation import switch_velocity
+
+    zd = np.asarray(w["zdot_mps"], float)
+    p = run.case.p
+    zs = np.array([switch_velocity(float(zd[j]), float(zd[j + 1]), p) for j in k])
+    # quadratic through (-2, z[k-2]), (-1, z[k-1]), (0, z[k]): z(s) = c0 + c1 s + c2 s^2
+    c0 = zd[k]
+    c1 = 0.5 * (3.0 * zd[k] - 4.0 * zd[k - 1] + zd[k - 2])
+    c2 = 0.5 * (zd[k] - 2.0 * zd[k - 1] + zd[k - 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.clip((zs - zd[k]) / (zd[k + 1] - zd[k]), 0.0, 1.0)  # linear first guess
+        for _ in range(2):  # Newton on the quadratic
+            phi = np.clip(phi - (c0 + c1 * phi + c2 * phi * phi - zs) / (c1 + 2.0 * c2 * phi), 0.0, 1.0)
+    phi = np.where(np.isfinite(phi), phi, 0.5)
+    return k, phi
 
 
-def peak_abs(x) -> float:
-    """max |x| with refined extremes."""
-    return max(refined_extreme(x, True), -refined_extreme(x, False))
+def _one_sided(x, k, phi):
+    """Quadratic extrapolations of x to the switch at k + phi: (limit from the left, from the right)."""
+    x = np.asarray(x, float)
+    s = phi  # left: points -2, -1, 0 (samples k-2..k), evaluated at s
+    left = x[k] * (s + 1.0) * (s + 2.0) / 2.0 - x[k - 1] * s * (s + 2.0) + x[k - 2] * s * (s + 1.0) / 2.0
+    r = phi - 1.0  # right: points 0, 1, 2 (samples k+1..k+3), evaluated at r <= 0
+    right = (x[k + 1] * (r - 1.0) * (r - 2.0) / 2.0 - x[k + 2] * r * (r - 2.0) + x[k + 3] * r * (r - 1.0) / 2.0)
+    return left, right
+
+
+def switch_limits(x, w: dict, run, points=None) -> np.ndarray:
+    """One-sided limits of a sampled signal at each located mode switch, as extra extreme candidates.
+
+    Where the force jumps at a switch (voltage-switched and as-printed policies, fixed Re) a signal's
+    extreme sits on the jump, between two samples; the sampled maximum then converges at first order
+    only. Each side's signal is extrapolated to the switch (:func:`switch_points`) from its own three
+    samples. Empty when nothing switches.
+    """
+    k, phi = switch_points(w, run) if points is None else points
+    if k.size == 0:
+        return np.empty(0)
+    left, right = _one_sided(x, k, phi)
+    return np.concatenate([left, right])
+
+
+def half_peak_to_peak(x, extra=None) -> float:
+    """(max - min)/2 with refined extremes; ``extra``: further candidates (:func:`switch_limits`)."""
+    return 0.5 * (_extreme(x, True, extra) - _extreme(x, False, extra))
+
+
+def peak_abs(x, extra=None) -> float:
+    """max |x| with refined extremes; ``extra``: further candidates (:func:`switch_limits`)."""
+    return max(_extreme(x, True, extra), -_extreme(x, False, extra))
+
+
+def _extreme(x, largest, extra):
+    e = refined_extreme(x, largest)
+    if extra is None or len(extra) == 0:
+        return e
+    return max(e, float(np.max(extra))) if largest else min(e, float(np.min(extra)))
 
 
 def steady_window(run, periods: int | None = None, min_window_s: float = 1.0) -> dict:
@@ -200,31 +278,32 @@ def sine_metrics(run, periods: int | None = None) -> pd.Series:
     """
     w = steady_window(run, periods)
     a = run.params["amplitude_m"]
-    acc, rel = transmissibilities(run, periods, w)
+    om = 2 * math.pi * run.params["frequency_hz"]
+    theta, charging, pts = _switching(w, run)
+    acc_lim = switch_limits(w["as_mps2"], w, run, pts)
     out = {
-        "acc_trans": acc,
+        "acc_trans": half_peak_to_peak(w["as_mps2"], acc_lim) / (om * om * a),  # = transmissibilities()[0]
         "disp_trans": half_peak_to_peak(w["xs_m"]) / a,
-        "rel_trans": rel,
-        "peak_acc_mps2": peak_abs(w["as_mps2"]),
-        "peak_force_n": peak_abs(w["force_n"]),
+        "rel_trans": half_peak_to_peak(w["z_m"]) / a,
+        "peak_acc_mps2": peak_abs(w["as_mps2"], acc_lim),
+        "peak_force_n": peak_abs(w["force_n"], switch_limits(w["force_n"], w, run, pts)),
         "rattle_m": peak_abs(w["z_m"]),
         "peak_zdot_mps": peak_abs(w["zdot_mps"]),
         "liftoff_fraction": positive_time_fraction(contact_margin(w, run.vehicle)),
-        "mean_pod_w": _period_mean(w["pod_w"]),
+        "mean_pod_w": switch_aware_mean(w["pod_w"], theta, charging, points=pts),  # the trapezoid rule where nothing switches
     }
     if run.damper.is_electrical:
-        theta = charging_split(w, run)
         zmin, zmax = refined_extreme(w["zdot_mps"], False), refined_extreme(w["zdot_mps"], True)
         out.update({
             "peak_re_ohm": peak_re_over_range(run, zmin, zmax),
             "peak_ein_v": peak_abs(w["ein_v"]),
-            "mean_pog_w": _period_mean(w["pog_w"]),
-            "mean_pob_w": switch_aware_mean(w["pob_w"], theta, w["mode"] == L.MODE_CHARGING, zero_in_shunt=True),
+            "mean_pog_w": switch_aware_mean(w["pog_w"], theta, charging, points=pts),
+            "mean_pob_w": switch_aware_mean(w["pob_w"], theta, charging, zero_in_shunt=True, points=pts),
             "charging_fraction": float(theta.mean()),
         })
         if run.damper.kind == L.KIND_CONTROLLED:
             err = w["force_n"] - w["target_n"]
-            out["tracking_rms_n"] = float(np.sqrt(np.mean(err * err)))
+            out["tracking_rms_n"] = float(np.sqrt(switch_aware_mean(err * err, theta, charging, points=pts)))
     return pd.Series(out)
 
 
@@ -233,7 +312,8 @@ def transmissibilities(run, periods: int | None = None, window: dict | None = No
     w = steady_window(run, periods) if window is None else window
     a = run.params["amplitude_m"]
     om = 2 * math.pi * run.params["frequency_hz"]
-    return half_peak_to_peak(w["as_mps2"]) / (om * om * a), half_peak_to_peak(w["z_m"]) / a
+    acc = half_peak_to_peak(w["as_mps2"], switch_limits(w["as_mps2"], w, run) if run.damper.is_electrical else None)
+    return acc / (om * om * a), half_peak_to_peak(w["z_m"]) / a
 
 
 def _period_mean(x):
@@ -333,8 +413,15 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     acc = df["as_mps2"]
     tyre_dyn = df["tyre_dyn_n"]
     w = run.vehicle.static_tyre_load_n
+    # where the force jumps at a mode switch, the acceleration does too: its moments are taken switch-aware
+    theta, charging, pts = _switching(df, run)
+    if _force_jumps(run):
+        acc_mean = switch_aware_mean(acc, theta, charging, points=pts)
+        rms_acc = math.sqrt(max(switch_aware_mean(acc * acc, theta, charging, points=pts) - acc_mean**2, 0.0))
+    else:  # the force is continuous at every switch: plain sample moments (independent of where k puts the switches)
+        rms_acc = float(np.sqrt(np.mean((acc - acc.mean()) ** 2)))
     out = {
-        "rms_acc_mps2": float(np.sqrt(np.mean((acc - acc.mean()) ** 2))),
+        "rms_acc_mps2": rms_acc,
         "wk_rms_acc_mps2": weighted_rms(acc, dt),
         "rms_z_m": float(np.std(df["z_m"])),
         "max_abs_z_m": float(np.max(np.abs(df["z_m"]))),
@@ -344,21 +431,16 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     }
     if not energy:
         if run.damper.kind == L.KIND_CONTROLLED:
-            out["tracking_rel"] = _tracking_rel(df)
+            out["tracking_rel"] = _tracking_rel(df, theta, charging, pts, run)
         return pd.Series(out)
     speed = run.params.get("speed_kmh") or float("nan")
     terms = POWER_TERMS if run.damper.is_electrical else ("pod_w",)
     # the circuit terms jump where the mode switches; their means are taken switch-aware
-    if run.damper.is_electrical:
-        theta = charging_split(df, run)
-        charging = df["mode"] == L.MODE_CHARGING
-    else:
-        theta, charging = np.zeros(acc.size - 1), np.zeros(acc.size, bool)
     for k in terms:
         x = df[k]
         z = k in ZERO_IN_SHUNT
-        out[f"mean_{k}"] = switch_aware_mean(x, theta, charging, z)
-        out[f"rms_{k}"] = math.sqrt(switch_aware_mean(x * x, theta, charging, z))
+        out[f"mean_{k}"] = switch_aware_mean(x, theta, charging, z, pts)
+        out[f"rms_{k}"] = math.sqrt(switch_aware_mean(x * x, theta, charging, z, pts))
     if run.damper.is_electrical:
         out["efficiency_mean"] = out["mean_pob_w"] / out["mean_pog_w"] if out["mean_pog_w"] > 0 else float("nan")
         out["efficiency_rms"] = out["rms_pob_w"] / out["rms_pog_w"] if out["rms_pog_w"] > 0 else float("nan")
@@ -368,14 +450,32 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
         out["charging_fraction"] = float(theta.mean())
         out["peak_re_ohm"] = float(np.nanmax(df["re_ohm"]))
         if run.damper.kind == L.KIND_CONTROLLED:
-            out["tracking_rel"] = _tracking_rel(df)
+            out["tracking_rel"] = _tracking_rel(df, theta, charging, pts, run)
     return pd.Series(out)
 
 
-def _tracking_rel(w: dict) -> float:
-    """RMS of the force error over RMS of the target force."""
+def _force_jumps(run) -> bool:
+    """True where the damper force jumps at a mode switch (voltage-switched, as-printed, fixed Re)."""
+    d = run.damper
+    return d.is_electrical and run.circuit.charging and (d.kind == L.KIND_FIXED_RE or d.policy != "feasible")
+
+
+def _switching(w: dict, run):
+    """``(theta, charging, points)`` of a window: charging shares, charging samples, located switches."""
+    n = np.asarray(w["mode"]).size
+    if not run.damper.is_electrical:
+        return np.zeros(n - 1), np.zeros(n, bool), (np.empty(0, int), np.empty(0))
+    pts = switch_points(w, run)
+    return charging_split(w, run, pts), np.asarray(w["mode"]) == L.MODE_CHARGING, pts
+
+
+def _tracking_rel(w: dict, theta, charging, pts, run) -> float:
+    """RMS of the force error over RMS of the target force (the error jumps at switches: switch-aware)."""
     err = w["force_n"] - w["target_n"]
-    return float(np.sqrt(np.mean(err * err)) / np.sqrt(np.mean(w["target_n"] ** 2)))
+    if not _force_jumps(run):
+        return float(np.sqrt(np.mean(err * err)) / np.sqrt(np.mean(w["target_n"] ** 2)))
+    return float(np.sqrt(switch_aware_mean(err * err, theta, charging, points=pts))
+                 / np.sqrt(switch_aware_mean(w["target_n"] ** 2, theta, charging, points=pts)))
 
 
 def road_psds(run, settle_s: float = 2.0, resolution_hz: float = 0.1) -> pd.DataFrame:

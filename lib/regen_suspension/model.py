@@ -65,12 +65,13 @@ def circuit_branch(mode, re, p):
 
     With the feasible controller and no inductance the force equals the target in both modes,
     so a mode switch is smooth; only Re clamped at 0 (target out of reach) is a kink. With the
-    thesis policy, a fixed Re or the coil inductance, a mode switch changes the force law.
+    voltage-switched or as-printed policies, a fixed Re or the coil inductance, a mode switch
+    changes the force law.
     """
     if p[L.KIND] == L.KIND_LAW:
         return 0
     b = 1 if (p[L.KIND] == L.KIND_CONTROLLED and re <= 0.0) else 0
-    if p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] == L.POLICY_THESIS or p[L.L_E] > 0.0:
+    if p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] != L.POLICY_FEASIBLE or p[L.L_E] > 0.0:
         b += 2 * (mode + 1)
     return b
 

@@ -20,8 +20,10 @@ STYLE = {
     "discontinuous_asymmetric": dict(color="tab:blue", ls="--", label="discontinuous asymmetric (EM)"),
     "continuous_asymmetric": dict(color="tab:orange", ls="-", label="continuous asymmetric (2.4.24)"),
     "continuous_symmetric": dict(color="tab:green", ls="-.", label="continuous symmetric (2.4.25)"),
-    "discontinuous_asymmetric (thesis policy)": dict(color="tab:red", ls="--",
-                                                     label="EM targeting (2.2.1), thesis policy (Re clamped at 0)"),
+    "discontinuous_asymmetric (voltage_switched)": dict(color="tab:red", ls="--",
+                                                        label="EM targeting (2.2.1), voltage-switched (Re clamped at 0)"),
+    "discontinuous_asymmetric (as_printed)": dict(color="tab:purple", ls="-.",
+                                                  label="EM targeting (2.2.1), as printed (2.4.22)/(2.4.23)"),
     "discontinuous_asymmetric (feasible policy)": dict(color="tab:blue", ls=":", lw=2.5,
                                                        label="EM targeting (2.2.1), feasible policy"),
 }

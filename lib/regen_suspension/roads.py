@@ -6,7 +6,10 @@ conversion ``xo = -h`` is made once, here, in :meth:`Road.sample`.
 
 Random roads follow thesis section 2.5 and ISO 8608: a one-sided spatial
 displacement PSD ``Gd(n) = Gd(n0) (n/n0)^-w`` with n0 = 0.1 cycles/m, over a
-band of spatial frequencies. A profile is a finite Fourier series over the
+band of spatial frequencies; optionally with a second slope ``w2`` above a
+break frequency ``n_b`` (the two-slope form of the ISO 8608 draft and of
+Dodds and Robson, "The description of road surface roughness", J. Sound Vib.
+31 (1973) 175-183, who fitted w1 about 2 and w2 about 1.5 to measured roads). A profile is a finite Fourier series over the
 road length (random phases, amplitudes sqrt(2 Gd(n_k) dn)), so
 
 * its variance equals the integral of Gd over the band, to round-off;
@@ -17,6 +20,9 @@ The thesis's city road (Cote-des-Neiges, Figure 2.10) is measured data that is
 not available. :func:`city_road` is a **calibrated stand-in** from the same PSD
 family, fitted in :mod:`regen_suspension.calibration`; :func:`offroad_road` is
 that stand-in with the PSD multiplied by 1.5, as the thesis builds its off-road.
+Two stand-ins are kept, by name (:data:`STAND_INS`): ``"two_slope"`` (the
+default, fitted to four circuit-independent numbers of the thesis) and
+``"single_slope"`` (the earlier fit to two).
 """
 from __future__ import annotations
 
@@ -129,7 +135,10 @@ class SineRoad(Road):
 
 @dataclass(frozen=True)
 class RandomRoad(Road):
-    """Random road from the PSD ``Gd(n) = road_factor Gd(n0) (n/n0)^-w``.
+    """Random road from the PSD ``Gd(n) = road_factor Gd(n0) (n/n0)^-w``, optionally with a break.
+
+    With ``break_cpm`` and ``waviness_high`` set, the PSD above the break is
+    ``Gd(n_b) (n/n_b)^-w2``: continuous at n_b, slope w below and w2 above.
 
     Parameters
     ----------
@@ -147,6 +156,10 @@ class RandomRoad(Road):
         Band of spatial frequencies, cycles/m.
     label : str
         Name shown in results.
+    break_cpm : float, optional
+        Break frequency n_b, cycles/m (inside the band); None: one slope.
+    waviness_high : float, optional
+        Exponent w2 above the break (required with ``break_cpm``).
     """
 
     gd_n0_m3: float = 64e-6
@@ -158,6 +171,8 @@ class RandomRoad(Road):
     n_max_cpm: float = 10.0
     label: str = "random"
     stand_in: bool = field(default=False, compare=True)
+    break_cpm: float | None = None
+    waviness_high: float | None = None
 
     def __post_init__(self):
         check_positive("gd_n0_m3", self.gd_n0_m3, "PSD level Gd(n0), m^3")
@@ -174,16 +189,41 @@ class RandomRoad(Road):
                 "so the longest wavelength fits on the road")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ParameterError(f"seed = {self.seed!r}: must be an integer >= 0")
+        if (self.break_cpm is None) != (self.waviness_high is None):
+            raise ParameterError(f"break_cpm = {self.break_cpm!r}, waviness_high = {self.waviness_high!r}: "
+                                 "give both (a two-slope PSD) or neither (one slope)")
+        if self.break_cpm is not None:
+            check_positive("waviness_high", self.waviness_high, "PSD exponent above the break w2, -")
+            nb = check_positive("break_cpm", self.break_cpm, "break frequency n_b, cycles/m")
+            if not self.n_min_cpm < nb < self.n_max_cpm:
+                raise ParameterError(f"break_cpm = {nb:g}: must lie inside the band "
+                                     f"({self.n_min_cpm:g}, {self.n_max_cpm:g}) cycles/m")
 
     @property
     def name(self):
         return self.label
 
+    @property
+    def two_slope(self) -> bool:
+        """True when the PSD has a break (``break_cpm`` and ``waviness_high`` set)."""
+        return self.break_cpm is not None
+
+    def _pieces(self):
+        """``(lo, hi, level, n_ref, w)`` of each power-law piece: Gd = level (n/n_ref)^-w on [lo, hi]."""
+        a, w, n0 = self.road_factor * self.gd_n0_m3, self.waviness, N0_CYCLES_PER_M
+        if not self.two_slope:
+            return ((self.n_min_cpm, self.n_max_cpm, a, n0, w),)
+        nb = self.break_cpm
+        return ((self.n_min_cpm, nb, a, n0, w), (nb, self.n_max_cpm, a * (nb / n0) ** (-w), nb, self.waviness_high))
+
     def psd(self, n_cpm):
         """One-sided displacement PSD Gd(n), m^3, zero outside the band."""
         n = np.asarray(n_cpm, float)
-        g = self.road_factor * self.gd_n0_m3 * (np.where(n > 0, n, np.nan) / N0_CYCLES_PER_M) ** (-self.waviness)
-        return np.where((n >= self.n_min_cpm) & (n <= self.n_max_cpm), g, 0.0)
+        safe = np.where(n > 0, n, np.nan)
+        g = np.zeros(np.shape(n))
+        for lo, hi, level, nr, w in self._pieces():
+            g = np.where((n >= lo) & (n <= hi), level * (safe / nr) ** (-w), g)
+        return g
 
     def variance_m2(self) -> float:
         """Integral of Gd over the band (analytic), m^2."""
@@ -191,12 +231,15 @@ class RandomRoad(Road):
 
     def band_integral(self, lo_cpm, hi_cpm):
         """Integral of Gd from lo to hi (arrays, cycles/m), clipped to the band, m^2."""
-        a, w, n0 = self.road_factor * self.gd_n0_m3, self.waviness, N0_CYCLES_PER_M
-        lo = np.clip(np.asarray(lo_cpm, float), self.n_min_cpm, self.n_max_cpm)
-        hi = np.clip(np.asarray(hi_cpm, float), self.n_min_cpm, self.n_max_cpm)
-        if abs(w - 1.0) < 1e-12:
-            return a * n0 * np.log(hi / lo)
-        return a * n0**w * (hi ** (1 - w) - lo ** (1 - w)) / (1 - w)
+        total = 0.0
+        for a_lo, a_hi, level, nr, w in self._pieces():
+            lo = np.clip(np.asarray(lo_cpm, float), a_lo, a_hi)
+            hi = np.clip(np.asarray(hi_cpm, float), a_lo, a_hi)
+            if abs(w - 1.0) < 1e-12:
+                total = total + level * nr * np.log(hi / lo)
+            else:
+                total = total + level * nr**w * (hi ** (1 - w) - lo ** (1 - w)) / (1 - w)
+        return total
 
     @functools.cached_property
     def _coefficients(self):
@@ -289,6 +332,8 @@ class RandomRoad(Road):
 
     def describe(self):
         return {"road": self.label, "gd_n0_m3": self.gd_n0_m3, "waviness": self.waviness,
+                "break_cpm": math.nan if self.break_cpm is None else self.break_cpm,
+                "waviness_high": math.nan if self.waviness_high is None else self.waviness_high,
                 "road_factor": self.road_factor, "length_m": self.length_m, "seed": self.seed,
                 "n_min_cpm": self.n_min_cpm, "n_max_cpm": self.n_max_cpm, "stand_in": self.stand_in}
 
@@ -342,32 +387,64 @@ def iso8608_class_of(gd_n0_m3: float) -> str:
 # -------------------------------------------------------------- city stand-in
 
 
-CITY_FILE = "city_road_standin.json"
+#: the city-road stand-ins by name: data file and the label of their roads
+STAND_INS = {
+    "two_slope": ("city_road_standin.json", "two-slope stand-in"),
+    "single_slope": ("city_road_standin_single_slope.json", "single-slope stand-in"),
+}
+DEFAULT_STAND_IN = "two_slope"
+CITY_FILE = STAND_INS[DEFAULT_STAND_IN][0]
 
 
-def city_road_fit() -> dict:
-    """The stored fit of the city-road stand-in (``data/city_road_standin.json``)."""
-    with open(data_dir() / CITY_FILE) as fh:
+def check_stand_in(stand_in: str) -> str:
+    """``stand_in`` if it names a stand-in of :data:`STAND_INS`, else a ParameterError naming them."""
+    if stand_in not in STAND_INS:
+        raise ParameterError(f"stand_in = {stand_in!r}: must be one of {tuple(STAND_INS)}")
+    return stand_in
+
+
+def city_road_fit(stand_in: str = DEFAULT_STAND_IN) -> dict:
+    """The stored fit of a city-road stand-in (``data/city_road_standin*.json``)."""
+    return _fit_record(check_stand_in(stand_in))
+
+
+@functools.lru_cache(maxsize=None)
+def _fit_record(stand_in: str) -> dict:
+    with open(data_dir() / STAND_INS[stand_in][0]) as fh:
         return json.load(fh)
 
 
-def city_road(road_factor: float = 1.0, length_m: float | None = None, seed: int | None = None) -> RandomRoad:
+def ensemble_seeds(stand_in: str = DEFAULT_STAND_IN) -> tuple[int, ...]:
+    """Road seeds of the ensemble the stand-in was fitted to (every road number is a mean over them)."""
+    fit = city_road_fit(stand_in)
+    return tuple(int(s) for s in fit.get("ensemble_seeds", [fit["seed"]]))
+
+
+def city_road(road_factor: float = 1.0, length_m: float | None = None, seed: int | None = None,
+              stand_in: str = DEFAULT_STAND_IN) -> RandomRoad:
     """Calibrated stand-in for the thesis's city road (not measured data).
 
-    Gd(n0) and w were fitted so that the conventional damper gives the RMS
-    sprung acceleration the thesis quotes at 10 and 80 km/h (section 3.2.3);
-    see :mod:`regen_suspension.calibration`.
+    ``stand_in="two_slope"`` (default): a two-slope PSD whose Gd(n0), w, w2 and
+    break were fitted so that, as a mean over the road seeds of
+    :func:`ensemble_seeds`, the conventional damper gives the RMS sprung
+    acceleration of section 3.2.3 at 10 and 80 km/h, and the (2.4.24) damper
+    the RMS generator power of section 4.3 (off-road 40 km/h, city 70 km/h).
+    ``stand_in="single_slope"``: the earlier fit, one slope, to the two
+    accelerations on seed 2008 alone. See :mod:`regen_suspension.calibration`.
     """
-    fit = city_road_fit()
+    fit = city_road_fit(stand_in)
     base = RandomRoad(gd_n0_m3=fit["gd_n0_m3"], waviness=fit["waviness"], length_m=length_m or fit["length_m"],
                       seed=fit["seed"] if seed is None else seed, n_min_cpm=fit["n_min_cpm"],
-                      n_max_cpm=fit["n_max_cpm"], label="city (calibrated stand-in)", stand_in=True)
+                      n_max_cpm=fit["n_max_cpm"], label=f"city ({STAND_INS[stand_in][1]})", stand_in=True,
+                      break_cpm=fit.get("break_cpm"), waviness_high=fit.get("waviness_high"))
     return base.scaled(road_factor)
 
 
-def offroad_road(length_m: float | None = None, seed: int | None = None) -> RandomRoad:
+def offroad_road(length_m: float | None = None, seed: int | None = None,
+                 stand_in: str = DEFAULT_STAND_IN) -> RandomRoad:
     """The thesis's off-road: the city road with its PSD multiplied by 1.5 (section 2.5)."""
-    return city_road(1.0, length_m, seed).with_(road_factor=1.5, label="off-road (city stand-in x1.5)")
+    return city_road(1.0, length_m, seed, stand_in).with_(
+        road_factor=1.5, label=f"off-road ({STAND_INS[stand_in][1]} x1.5)")
 
 
 # ----------------------------------------------------------- measured roads
@@ -496,5 +573,6 @@ def read_profile_csv(path, spacing_m: float | None = None, detrend: bool = True,
 
 __all__ = [
     "Road", "SineRoad", "RandomRoad", "MeasuredRoad", "iso8608_road", "iso8608_class_of", "city_road",
-    "offroad_road", "read_profile_csv", "ProfileError", "ISO8608_GD_N0_M3", "kmh_to_mps",
+    "offroad_road", "read_profile_csv", "ProfileError", "ISO8608_GD_N0_M3", "kmh_to_mps", "STAND_INS",
+    "DEFAULT_STAND_IN", "ensemble_seeds", "city_road_fit",
 ]

@@ -109,7 +109,7 @@ def _record(out, r, y, xo, vo, p):
     _write(out, r, y, d, xo, vo)
 
 
-SUBSTEPS = 4  # RK4 sub-steps across a kink (dt/4); across a jump nested once more (dt/16)
+SUBSTEPS = 4  # RK4 sub-steps across a kink (dt/4); a jump is located instead (see _located)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -146,33 +146,151 @@ def _rk4_piece(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p):
 
 @numba.njit(cache=True, error_model="numpy")
 def _force_can_jump(p):
-    """True where a mode switch makes the damper force jump (not merely kink)."""
-    if p[L.KIND] == L.KIND_LAW:
+    """True where a mode switch makes the right-hand side jump (not merely kink).
+
+    The voltage-switched and as-printed policies and the fixed Re make the force jump at the
+    threshold; with the coil inductance the force is continuous but di/dt jumps.
+    """
+    if p[L.KIND] == L.KIND_LAW or p[L.CHARGING] < 0.5:
         return False
-    return p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] == L.POLICY_THESIS or p[L.L_E] > 0.0
+    return p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] != L.POLICY_FEASIBLE or p[L.L_E] > 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p):
+    """RK4 over [sa, sc] of the step; redone in SUBSTEPS pieces when its stages see a kink."""
+    y0, y1, y2, y3, y4, changed = _rk4_piece(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p)
+    if not changed:
+        return y0, y1, y2, y3, y4
+    for m in range(SUBSTEPS):
+        qa = sa + (sc - sa) * m / SUBSTEPS
+        qc = sa + (sc - sa) * (m + 1.0) / SUBSTEPS
+        x0, x1, x2, x3, x4, _c = _rk4_piece(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, qa, qc, dt, p)
+    return x0, x1, x2, x3, x4
+
+
+@numba.njit(cache=True, error_model="numpy")
+def switch_velocity(za, zb, p):
+    """Relative velocity (m/s) between za and zb at which the circuit mode switches.
+
+    Closed form where the mode follows ``|E_in| > E_ch`` (voltage-switched and as-printed policies,
+    fixed Re): ``|Zdot| = E_ch / k``. Otherwise (the feasible policy with inductance) bisection on
+    the memoryless controller, to ~1e-15 m/s.
+    """
+    if p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] != L.POLICY_FEASIBLE:
+        z0 = (p[L.E_B] + p[L.E_D]) / p[L.K_MOTOR]
+        lo, hi = min(za, zb), max(za, zb)
+        if lo <= z0 <= hi and not (lo <= -z0 <= hi and abs(za + z0) < abs(za - z0)):
+            return z0
+        return -z0
+    ma = _controller_jit(za, p)[0]
+    lo, hi = za, zb
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        if _controller_jit(mid, p)[0] == ma:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+MAX_SWITCHES = 4  # mode switches located within one step (then the rest of the step is sub-stepped)
+SWITCH_TOL = 1e-12  # location of a switch, as a fraction of the step
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held(p, mode):
+    p[L.FORCE_MODE] = L.FORCE_CHARGING if mode == L.MODE_CHARGING else L.FORCE_SHUNT
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _mode_at(x0, x1, x2, x3, x4, u, w, p):
+    p[L.FORCE_MODE] = L.FORCE_NONE
+    return _evaluate_jit(x0, x1, x2, x3, x4, u, w, p)[9]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _locate_in(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p):
+    """RK4 over [sa, sc] of the step with each mode switch located and restarted from.
+
+    The mode the piece starts in is held (its force law continued smoothly, ``p[FORCE_MODE]``) and
+    integrated to the piece's end; if the mode there differs, the time at which Zdot reaches the
+    switch velocity (:func:`switch_velocity`) is found by the Illinois method on the held integration,
+    the state is advanced to it, and the piece resumes from there in the new mode. No RK4 stage then
+    straddles the jump, and RK4 keeps its order. ``p`` is the kernel's own copy; its FORCE_MODE entry
+    is restored before returning.
+    """
+    s = sa
+    mode = _mode_at(x0, x1, x2, x3, x4, u0, w0, p)
+    for _k in range(MAX_SWITCHES):
+        _held(p, mode)
+        y0, y1, y2, y3, y4 = _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, s, sc, dt, p)
+        end_mode = _mode_at(y0, y1, y2, y3, y4, u2, w2, p)
+        if end_mode == mode:  # no net switch: a kink only (tyre, law branch, Re clamp)
+            return _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, s, sc, dt, p)
+        za, zb = x1 - x3, y1 - y3
+        zs = switch_velocity(za, zb, p)
+        _held(p, mode)
+        a, b = s, sc
+        ga, gb = za - zs, zb - zs
+        side = 0
+        for _it in range(60):
+            if b - a <= SWITCH_TOL:
+                break
+            c = (a * gb - b * ga) / (gb - ga)
+            if not (a < c < b):
+                c = 0.5 * (a + b)
+            q0, q1, q2, q3, q4 = _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, s, c, dt, p)
+            gc = q1 - q3 - zs
+            if gc == 0.0:
+                a = b = c
+                break
+            if (gc > 0.0) == (ga > 0.0):
+                a, ga = c, gc
+                if side == -1:
+                    gb *= 0.5  # Illinois: halve the retained end's value
+                side = -1
+            else:
+                b, gb = c, gc
+                if side == 1:
+                    ga *= 0.5
+                side = 1
+        x0, x1, x2, x3, x4 = _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, s, b, dt, p)
+        s = b
+        mode = end_mode
+        if s >= sc:
+            p[L.FORCE_MODE] = L.FORCE_NONE
+            return x0, x1, x2, x3, x4
+    p[L.FORCE_MODE] = L.FORCE_NONE
+    return _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, s, sc, dt, p)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _located(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, dt, p):
+    """A step across which the right-hand side can jump: SUBSTEPS pieces, switches located in each.
+
+    A piece whose stages all see one regime is kept; otherwise :func:`_locate_in` redoes it. The
+    pieces catch a shunt band that Zdot crosses and leaves again within one step (the mode at the
+    step's two ends is then the same), which a single located step would miss.
+    """
+    for m in range(SUBSTEPS):
+        sa = m / SUBSTEPS
+        sc = (m + 1.0) / SUBSTEPS
+        p[L.FORCE_MODE] = L.FORCE_NONE
+        y0, y1, y2, y3, y4, changed = _rk4_piece(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p)
+        if changed:
+            x0, x1, x2, x3, x4 = _locate_in(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p)
+        else:
+            x0, x1, x2, x3, x4 = y0, y1, y2, y3, y4
+    return x0, x1, x2, x3, x4
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _substeps(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, dt, p):
-    """Redo a step that straddles a kink in SUBSTEPS pieces.
-
-    Where the force can jump (thesis policy, fixed Re, inductance) a piece
-    that still straddles the switch is split SUBSTEPS times again: a jump
-    costs first order, a kink only second.
-    """
-    nest = _force_can_jump(p)
-    for m in range(SUBSTEPS):
-        sa = m / SUBSTEPS
-        sc = (m + 1.0) / SUBSTEPS
-        y0, y1, y2, y3, y4, changed = _rk4_piece(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p)
-        if changed and nest:
-            for q in range(SUBSTEPS):
-                qa = sa + (sc - sa) * q / SUBSTEPS
-                qc = sa + (sc - sa) * (q + 1.0) / SUBSTEPS
-                x0, x1, x2, x3, x4, _c = _rk4_piece(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, qa, qc, dt, p)
-        else:
-            x0, x1, x2, x3, x4 = y0, y1, y2, y3, y4
-    return x0, x1, x2, x3, x4
+    """Redo a step that straddles a kink in SUBSTEPS pieces, or locate the switch where the force jumps."""
+    if _force_can_jump(p):
+        return _located(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, dt, p)
+    return _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, 0.0, 1.0, dt, p)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -190,6 +308,7 @@ def _run_one(p, dt, n_steps, xo, vo, sine, y0, rec_start, stride, out):
     from, so recording costs no extra evaluation.
     """
     y = y0.copy()
+    p = p.copy()  # _located holds a mode through p[FORCE_MODE]; the caller's vector stays untouched
     h2 = 0.5 * dt
     h6 = dt / 6.0
     amp, om = sine[0], sine[1]

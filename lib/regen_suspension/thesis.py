@@ -21,7 +21,8 @@ import pandas as pd
 from . import dampers as D
 from .metrics import road_psds
 from .parameters import generator_report, natural_frequencies_hz, thesis_circuit, thesis_generator, thesis_vehicle
-from .roads import SineRoad, city_road, data_dir, offroad_road
+from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, data_dir, ensemble_seeds,
+                    offroad_road)
 from .simulation import simulate
 from .sweeps import curve, sine_sweep, speed_sweep
 
@@ -52,30 +53,56 @@ def crossover_speed(speeds, a, b) -> float:
 class Studies:
     """The runs behind the comparison, computed once and kept for notebooks and figures.
 
-    Attributes (DataFrames): ``sine_conv``, ``sine_disc_thesis``,
-    ``sine_disc_feasible`` (sine sweeps, 0.01 m), ``speed`` (speed sweep:
-    both roads x four dampers), ``psd_city_50`` (tyre and acceleration PSDs).
+    Every road number is an ensemble over the road seeds the stand-in was fitted to
+    (:func:`regen_suspension.roads.ensemble_seeds`, 8 seeds): one road realisation is one sample.
+
+    Attributes (DataFrames): ``sine_conv``, ``sine_disc_voltage``, ``sine_disc_feasible``,
+    ``sine_disc_printed`` (sine sweeps, 0.01 m; the sine input has no seed), ``speed_by_seed`` (speed
+    sweep: both roads x four dampers x every seed, with a ``seed`` index level), ``speed`` (its mean
+    over the seeds, indexed like :func:`speed_sweep`), ``psd_by_seed`` and ``psd_city_50`` (tyre and
+    acceleration PSDs at 50 km/h, per seed and mean), ``car_poor_road`` (mean POD per seed).
     """
 
-    def __init__(self, speeds_kmh=SPEEDS_KMH, road_length_m: float | None = None, sine_freqs_hz=None):
+    def __init__(self, speeds_kmh=SPEEDS_KMH, road_length_m: float | None = None, sine_freqs_hz=None,
+                 stand_in: str = DEFAULT_STAND_IN, seeds=None):
         self.speeds = tuple(float(s) for s in speeds_kmh)
-        self.city = city_road(length_m=road_length_m)
-        self.offroad = offroad_road(length_m=road_length_m)
+        self.stand_in = check_stand_in(stand_in)
+        self.seeds = tuple(int(s) for s in (ensemble_seeds(stand_in) if seeds is None else seeds))
+        self.city = city_road(length_m=road_length_m, stand_in=stand_in)
+        self.offroad = offroad_road(length_m=road_length_m, stand_in=stand_in)
         f = np.round(np.arange(0.5, 15.0001, 0.1), 6) if sine_freqs_hz is None else np.asarray(sine_freqs_hz, float)
         self.sine_freqs = f
         self.sine_conv = sine_sweep(f, 0.01, D.conventional())
-        self.sine_disc_thesis = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "thesis"))
+        self.sine_disc_voltage = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "voltage_switched"))
         self.sine_disc_feasible = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "feasible"))
-        self.speed = speed_sweep(self.speeds, [self.city, self.offroad], list(DAMPERS))
-        psd = {}
-        for name in ("discontinuous_asymmetric", "continuous_symmetric"):
-            psd[name] = road_psds(simulate(self.city, D.damper(name), 50.0))
-        self.psd_city_50 = pd.concat(psd, axis=1)
-        self.car_poor_road = simulate(self.offroad, D.conventional(), 13.4 * 3.6).metrics()
+        self.sine_disc_printed = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "as_printed"))
+        per, psd, car = {}, {}, {}
+        for sd in self.seeds:
+            c, o = self.city.with_(seed=sd), self.offroad.with_(seed=sd)
+            per[sd] = speed_sweep(self.speeds, [c, o], list(DAMPERS))
+            psd[sd] = pd.concat({n: road_psds(simulate(c, D.damper(n), 50.0))
+                                 for n in ("discontinuous_asymmetric", "continuous_symmetric")}, axis=1)
+            car[sd] = float(simulate(o, D.conventional(), 13.4 * 3.6).metrics()["mean_pod_w"])
+        self.speed_by_seed = pd.concat(per, names=["seed"])
+        num = self.speed_by_seed.select_dtypes("number")
+        self.speed = num.groupby(level=["road_name", "damper_name", "speed_kmh"], sort=False).mean()
+        self.psd_by_seed = psd
+        self.psd_city_50 = sum(psd.values()) / len(psd)
+        self.car_poor_road = pd.Series(car, name="mean_pod_w")
+
+    @property
+    def road_label(self) -> str:
+        """Which roads the road numbers use, for tables and captions."""
+        return f"{STAND_INS[self.stand_in][1]}, mean of {len(self.seeds)} seeds ({self.seeds[0]}-{self.seeds[-1]})"
 
     def series(self, road, damper, column) -> pd.Series:
-        """A speed-sweep column for one road and damper, indexed by speed."""
+        """A speed-sweep column (ensemble mean) for one road and damper, indexed by speed."""
         return curve(self.speed, road.name, damper)[column]
+
+    def seed_matrix(self, road, damper, column) -> np.ndarray:
+        """The column per seed: array (seeds, speeds)."""
+        t = self.speed_by_seed
+        return np.array([curve(t.xs(sd, level="seed"), road.name, damper)[column].to_numpy() for sd in self.seeds])
 
     def policy_comparison(self, speeds_kmh=(10.0, 30.0, 50.0, 80.0)) -> pd.DataFrame:
         """:func:`policy_comparison` on this study's city road."""
@@ -87,7 +114,7 @@ class Studies:
 
 
 #: the parameters every number of the comparison table is computed at
-THESIS_PARAMETERS = {"flux_density_t": 1.37, "road_factor": 1.0, "seed": 2008}
+THESIS_PARAMETERS = {"flux_density_t": 1.37, "road_factor": 1.0, "seed": 2008, "stand_in": DEFAULT_STAND_IN}
 
 
 def captioned(table: pd.DataFrame, **notebook_parameters):
@@ -98,10 +125,12 @@ def captioned(table: pd.DataFrame, **notebook_parameters):
     names them.
     """
     differ = {k: v for k, v in notebook_parameters.items() if k in THESIS_PARAMETERS and v != THESIS_PARAMETERS[k]}
-    text = ("Thesis vs workbook, always at the thesis's own parameters (B = 1.37 T, road factor 1, seed 2008, "
-            "Table 2.3 vehicle): it does not follow this notebook's parameters.")
+    text = ("Thesis vs workbook, always at the thesis's own parameters (B = 1.37 T, road factor 1, Table 2.3 vehicle; "
+            "road rows on the two-slope stand-in, mean of its 8 seeds with a 95 % interval): it does not follow this "
+            "notebook's parameters.")
     if differ:
-        text += " This notebook's figures use " + ", ".join(f"{k} = {v:g}" for k, v in differ.items()) + "."
+        text += " This notebook's figures use " + ", ".join(
+            f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}" for k, v in differ.items()) + "."
     return table.style.set_caption(text).format(precision=4, na_rep="")
 
 
@@ -115,7 +144,7 @@ def feasibility_claims(sp: pd.DataFrame, city_name: str, offroad_name: str, gene
     g = generator or thesis_generator()
     f = np.round(np.arange(0.5, 15.0001, 0.1), 6)
     conv = sine_sweep(f, 0.01, D.conventional(), generator=g)["acc_trans"]
-    disc_v = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "thesis"), generator=g)["acc_trans"]
+    disc_v = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "voltage_switched"), generator=g)["acc_trans"]
     rel_sym = sine_sweep(f, 0.01, D.regenerative("continuous_symmetric"), generator=g)["rel_trans"]
     rel_asy = sine_sweep(f, 0.01, D.regenerative("continuous_asymmetric"), generator=g)["rel_trans"]
 
@@ -129,8 +158,8 @@ def feasibility_claims(sp: pd.DataFrame, city_name: str, offroad_name: str, gene
 
     gap = float((disc_v / conv - 1.0).abs().max())
     claim("the asymmetric regenerative damper rides like the conventional one (harmonic input)",
-          f"feasible policy: identical by construction; thesis policy: up to {100 * gap:.0f} % higher "
-          f"acceleration transmissibility", "supported with the feasible policy; contradicted with the thesis's")
+          f"feasible policy: identical by construction; voltage-switched policy: up to {100 * gap:.0f} % higher "
+          f"acceleration transmissibility", "supported with the feasible policy; contradicted with the voltage-switched one")
     band = (f > 7) & (f < 11)
     s7, a7 = rel_sym[band].max(), rel_asy[band].max()
     claim("the symmetric system amplifies rattle space around the wheel-hop frequency",
@@ -167,11 +196,11 @@ def _source_key() -> str:
     return h.hexdigest()[:16]
 
 
-def studies(cache: bool = True) -> Studies:
+def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
     """:class:`Studies` at the thesis's parameters, computed once and kept on disk.
 
     The chapter notebooks all quote the same comparison; the first to run computes it, the others
-    load it from ``runs/.cache/studies-<key>.pkl``. The key hashes the package's source and the
+    load it from ``runs/.cache/studies-<stand_in>-<key>.pkl``. The key hashes the package's source and the
     data files, so any change to either recomputes. ``cache=False`` always computes.
     """
     import os
@@ -181,15 +210,15 @@ def studies(cache: bool = True) -> Studies:
     from .paths import cache_dir
 
     if not cache:
-        return Studies()
-    path = cache_dir() / f"studies-{_source_key()}.pkl"
+        return Studies(stand_in=stand_in)
+    path = cache_dir() / f"studies-{check_stand_in(stand_in)}-{_source_key()}.pkl"
     if path.is_file():
         try:
             with open(path, "rb") as fh:
                 return pickle.load(fh)
         except Exception:  # a damaged or foreign file is recomputed, never trusted
             pass
-    st = Studies()
+    st = Studies(stand_in=stand_in)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     with os.fdopen(fd, "wb") as fh:
@@ -198,29 +227,38 @@ def studies(cache: bool = True) -> Studies:
     return st
 
 
-def policy_comparison(road, speeds_kmh=(10.0, 30.0, 50.0, 80.0)) -> pd.DataFrame:
-    """Feasible vs thesis switching policy on ``road``: ride, road load and energy.
+POLICY_VARIANTS = ("voltage_switched", "as_printed")  # compared with the default "feasible"
 
-    One row per (law, speed) with both policies' RMS acceleration, DLC, mean POB, efficiency and
-    charging fraction, and the relative difference thesis / feasible - 1.
+
+def policy_comparison(road, speeds_kmh=(10.0, 30.0, 50.0, 80.0)) -> pd.DataFrame:
+    """The switching policies on ``road``: ride, road load and energy.
+
+    One row per (law, speed) with each policy's RMS acceleration, DLC, mean POB, efficiency,
+    charging fraction and tracking error (columns ``<metric>_<policy>``), and for the
+    voltage-switched and as-printed policies the relative difference from the feasible one
+    (``<metric>_<policy>_rel_diff``).
     """
     laws = ("discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric")
-    ds = [D.regenerative(n, pol) for n in laws for pol in ("feasible", "thesis")]
+    pols = ("feasible",) + POLICY_VARIANTS
+    ds = [D.regenerative(n, pol) for n in laws for pol in pols]
     sw = speed_sweep(list(speeds_kmh), road, ds)
     cols = ["rms_acc_mps2", "dlc", "mean_pob_w", "efficiency_mean", "charging_fraction", "tracking_rel"]
     rows = []
     for n in laws:
         for s in speeds_kmh:
             f = curve(sw, road.name, n).loc[float(s), cols]
-            t = curve(sw, road.name, f"{n} (thesis)").loc[float(s), cols]
             row = {"law": n, "speed_kmh": float(s)}
             for c in cols:
                 row[f"{c}_feasible"] = float(f[c])
-                row[f"{c}_thesis"] = float(t[c])
-                if c != "tracking_rel":
-                    row[f"{c}_rel_diff"] = float(t[c]) / float(f[c]) - 1.0
+            for pol in POLICY_VARIANTS:
+                t = curve(sw, road.name, f"{n} ({pol})").loc[float(s), cols]
+                for c in cols:
+                    row[f"{c}_{pol}"] = float(t[c])
+                    if c != "tracking_rel":
+                        row[f"{c}_{pol}_rel_diff"] = float(t[c]) / float(f[c]) - 1.0
             rows.append(row)
     return pd.DataFrame(rows).set_index(["law", "speed_kmh"])
+
 
 def inductance_study(freqs_hz=(1.0, 9.0), amplitude_m: float = 0.01, models=("n2p", "td_rc")) -> pd.DataFrame:
     """What the coil inductance does to the controlled damper (sine), for each inductance model.
@@ -286,8 +324,121 @@ def inductance_road_effect(speed_kmh: float = 50.0, models=("n2p", "td_rc")) -> 
     return pd.DataFrame(rows).set_index("inductance_model")
 
 
+class _Weighted:
+    """The studies' road results as a weighted mean over the seeds (weights sum to 1)."""
+
+    def __init__(self, st: Studies, weights):
+        self.st, self.w = st, np.asarray(weights, float)
+        self.speeds = np.array(st.speeds)
+
+    def series(self, road, damper, column) -> np.ndarray:
+        key = (road.name, damper, column)
+        cache = self.st.__dict__.setdefault("_seed_matrices", {})
+        if key not in cache:
+            cache[key] = self.st.seed_matrix(road, damper, column)
+        return self.w @ cache[key]
+
+    def at(self, road, damper, column, speed) -> float:
+        return float(self.series(road, damper, column)[list(self.speeds).index(float(speed))])
+
+    def psd(self, damper, column) -> pd.Series:
+        sds = self.st.seeds
+        vals = sum(wk * self.st.psd_by_seed[sd][(damper, column)] for wk, sd in zip(self.w, sds))
+        return vals
+
+    def car(self) -> float:
+        return float(self.w @ self.st.car_poor_road.loc[list(self.st.seeds)].to_numpy())
+
+
+BOOTSTRAP = 2000  # resamples of the seeds for the interval of a derived statistic
+CONFIDENCE = 0.95
+
+
+def _road_stats(st: Studies) -> dict:
+    """Road statistics of the comparison: {id: (function of a _Weighted, how, linear)}.
+
+    ``linear``: the statistic is a plain mean over seeds of a per-seed value (its interval is the
+    Student-t interval of that mean); otherwise it is computed from ensemble-mean curves (a ratio, a
+    crossover, a peak, an argmax) and its interval is a bootstrap over the seeds.
+    """
+    city, off = st.city, st.offroad
+    conv, asym, sym, disc = "conventional", "continuous_asymmetric", "continuous_symmetric", "discontinuous_asymmetric"
+    sp = np.array(st.speeds)
+    out = {
+        "rms_acc_city_10": (lambda v: v.at(city, conv, "rms_acc_mps2", 10), "speed sweep", True),
+        "rms_acc_city_80": (lambda v: v.at(city, conv, "rms_acc_mps2", 80), "speed sweep", True),
+        "sym_rms_acc_crossover_offroad_kmh": (
+            lambda v: crossover_speed(sp, v.series(off, sym, "rms_acc_mps2"), v.series(off, asym, "rms_acc_mps2")),
+            "interpolated sign change of the ensemble means", False),
+        "sym_dlc_crossover_city_kmh": (
+            lambda v: crossover_speed(sp, v.series(city, sym, "dlc"), v.series(city, disc, "dlc")),
+            "interpolated sign change of the ensemble means", False),
+        "sym_dlc_crossover_offroad_kmh": (
+            lambda v: crossover_speed(sp, v.series(off, sym, "dlc"), v.series(off, disc, "dlc")),
+            "interpolated sign change of the ensemble means", False),
+        "pog_offroad_40": (lambda v: v.at(off, asym, "rms_pog_w", 40), "RMS of E_in i", True),
+        "pog_city_70": (lambda v: v.at(city, asym, "rms_pog_w", 70), "RMS of E_in i", True),
+        "pog_ratio_offroad_city_30": (lambda v: v.at(off, asym, "rms_pog_w", 30) / v.at(city, asym, "rms_pog_w", 30),
+                                      "ratio of the ensemble-mean RMS POG", False),
+        "lit_damper_power_low_w": (lambda v: float(min(v.series(city, conv, "mean_pod_w").min(),
+                                                       v.series(off, conv, "mean_pod_w").min())),
+                                   "min mean POD, both roads", False),
+        "lit_damper_power_high_w": (lambda v: float(max(v.series(city, conv, "mean_pod_w").max(),
+                                                        v.series(off, conv, "mean_pod_w").max())),
+                                    "max mean POD, both roads", False),
+        "lit_car_power_poor_road_w": (lambda v: 4.0 * v.car(), "4 x mean POD", True),
+        "lit_common_damper_power_w": (lambda v: v.at(city, conv, "mean_pod_w", 50), "mean POD", True),
+    }
+
+    def psd_excess(v):
+        pk = {}
+        for n in (sym, disc):
+            x = v.psd(n, "psd_tyre_n2_per_hz")
+            pk[n] = x[(x.index >= 0.5) & (x.index <= 2.5)].max()
+        return float(pk[sym] / pk[disc] - 1.0)
+
+    out["tyre_psd_peak_sym_excess"] = (psd_excess, "peak of the ensemble-mean Welch PSD, 0.1 Hz bins", False)
+    for key, road, dmp in (("sym_city", city, sym), ("asym_city", city, asym), ("asym_offroad", off, asym),
+                           ("sym_offroad", off, sym)):
+        out[f"eff_peak_{key}"] = (lambda v, r=road, d=dmp: float(np.max(v.series(r, d, "efficiency_rms"))),
+                                  "max over speed of the ensemble-mean RMS(POB)/RMS(POG)", False)
+        out[f"eff_peak_{key}_kmh"] = (lambda v, r=road, d=dmp: float(sp[np.argmax(v.series(r, d, "efficiency_rms"))]),
+                                      "argmax over the 10 km/h grid of the ensemble mean", False)
+    return out
+
+
+def ensemble_interval(st: Studies, fn, linear: bool, confidence: float = CONFIDENCE, n_boot: int = BOOTSTRAP,
+                      rng_seed: int = 2008):
+    """``(value, low, high, method, per_seed)`` of a road statistic over the seed ensemble.
+
+    ``value`` is the statistic of the ensemble mean. Linear statistics get the Student-t interval of
+    the mean of the per-seed values; derived ones the percentile interval of ``n_boot`` bootstrap
+    resamples of the seeds (NaN resamples, e.g. no crossover, are left out; if more than half are NaN
+    the interval is NaN).
+    """
+    from scipy import stats
+
+    n = len(st.seeds)
+    value = fn(_Weighted(st, np.full(n, 1.0 / n)))
+    per_seed = np.array([fn(_Weighted(st, np.eye(n)[q])) for q in range(n)])
+    if linear:
+        h = stats.t.ppf(0.5 + confidence / 2, n - 1) * np.std(per_seed, ddof=1) / math.sqrt(n)
+        return value, value - h, value + h, f"Student t, {n} seeds", per_seed
+    rng = np.random.default_rng(rng_seed)
+    boots = np.array([fn(_Weighted(st, np.bincount(rng.integers(0, n, n), minlength=n) / n)) for _ in range(n_boot)])
+    ok = boots[np.isfinite(boots)]
+    if ok.size < n_boot / 2:
+        return value, math.nan, math.nan, f"bootstrap, {n} seeds: {ok.size} of {n_boot} resamples defined", per_seed
+    lo, hi = np.percentile(ok, [50 * (1 - confidence), 50 * (1 + confidence)])
+    return value, float(lo), float(hi), f"bootstrap over {n} seeds ({n_boot} resamples)", per_seed
+
+
 def workbook_values(st: Studies) -> dict:
-    """This workbook's value for every id of ``thesis_values.csv``: {id: (value, how)}."""
+    """This workbook's value for every id of ``thesis_values.csv``.
+
+    Returns {id: (value, how)} for the model rows and {id: (value, how, low, high, method)} for the
+    road rows (the 95 % interval over the seed ensemble).
+    """
     v = thesis_vehicle()
     g = thesis_generator()
     c = thesis_circuit()
@@ -309,56 +460,25 @@ def workbook_values(st: Studies) -> dict:
         "lit_mass_ratio": (v.ms_kg / v.mu_kg, "Ms / Mu"),
     }
     band = (st.sine_freqs >= 7.0) & (st.sine_freqs <= 11.0)
-    gap = (st.sine_disc_thesis["acc_trans"] / st.sine_conv["acc_trans"] - 1.0).abs()[band]
+    gap = (st.sine_disc_voltage["acc_trans"] / st.sine_conv["acc_trans"] - 1.0).abs()[band]
     out["em_vs_conv_gap"] = (float(gap.max()), f"max over 7-11 Hz, at {gap.idxmax():g} Hz")
-    gap_all = (st.sine_disc_thesis["acc_trans"] / st.sine_conv["acc_trans"] - 1.0).abs()
+    gap_all = (st.sine_disc_voltage["acc_trans"] / st.sine_conv["acc_trans"] - 1.0).abs()
     out["em_vs_conv_gap_all"] = (float(gap_all.max()), f"max over 0.5-15 Hz, at {gap_all.idxmax():g} Hz")
-
-    city, off = st.city, st.offroad
-    conv = "conventional"
-    out["rms_acc_city_10"] = (st.series(city, conv, "rms_acc_mps2").loc[10.0], "speed sweep")
-    out["rms_acc_city_80"] = (st.series(city, conv, "rms_acc_mps2").loc[80.0], "speed sweep")
-    sp = np.array(st.speeds)
-    out["sym_rms_acc_crossover_offroad_kmh"] = (
-        crossover_speed(sp, st.series(off, "continuous_symmetric", "rms_acc_mps2"),
-                        st.series(off, "continuous_asymmetric", "rms_acc_mps2")), "interpolated sign change")
-    out["sym_dlc_crossover_city_kmh"] = (
-        crossover_speed(sp, st.series(city, "continuous_symmetric", "dlc"),
-                        st.series(city, "discontinuous_asymmetric", "dlc")), "interpolated sign change")
-    out["sym_dlc_crossover_offroad_kmh"] = (
-        crossover_speed(sp, st.series(off, "continuous_symmetric", "dlc"),
-                        st.series(off, "discontinuous_asymmetric", "dlc")), "interpolated sign change")
-    psd = st.psd_city_50
-    body = (psd.index >= 0.5) & (psd.index <= 2.5)
-    pk_sym = psd[("continuous_symmetric", "psd_tyre_n2_per_hz")][body].max()
-    pk_dis = psd[("discontinuous_asymmetric", "psd_tyre_n2_per_hz")][body].max()
-    out["tyre_psd_peak_sym_excess"] = (pk_sym / pk_dis - 1.0, "Welch PSD, 0.1 Hz bins")
-
-    asym, sym = "continuous_asymmetric", "continuous_symmetric"
-    pog_off = st.series(off, asym, "rms_pog_w")
-    pog_city = st.series(city, asym, "rms_pog_w")
-    out["pog_offroad_40"] = (pog_off.loc[40.0], "RMS of E_in i")
-    out["pog_city_70"] = (pog_city.loc[70.0], "RMS of E_in i")
-    out["pog_ratio_offroad_city_30"] = (pog_off.loc[30.0] / pog_city.loc[30.0], "ratio of RMS POG")
-    for key, road, dmp in (("sym_city", city, sym), ("asym_city", city, asym), ("asym_offroad", off, asym),
-                           ("sym_offroad", off, sym)):
-        eff = st.series(road, dmp, "efficiency_rms")
-        out[f"eff_peak_{key}"] = (float(eff.max()), "max over speed of RMS(POB)/RMS(POG)")
-        out[f"eff_peak_{key}_kmh"] = (float(eff.idxmax()), "argmax over the 10 km/h grid")
-    pod = pd.concat([st.series(city, conv, "mean_pod_w"), st.series(off, conv, "mean_pod_w")])
-    out["lit_damper_power_low_w"] = (float(pod.min()), "min mean POD, both roads")
-    out["lit_damper_power_high_w"] = (float(pod.max()), "max mean POD, both roads")
-    out["lit_car_power_poor_road_w"] = (4 * float(st.car_poor_road["mean_pod_w"]), "4 x mean POD")
-    out["lit_common_damper_power_w"] = (st.series(city, conv, "mean_pod_w").loc[50.0], "mean POD")
+    for key, (fn, how, linear) in _road_stats(st).items():
+        value, lo, hi, method, _ = ensemble_interval(st, fn, linear)
+        out[key] = (value, how, lo, hi, method)
     return out
 
 
 def comparison_table(st: Studies | None = None) -> pd.DataFrame:
     """Thesis vs workbook: one row per quoted number.
 
-    Columns: ``section, quantity, condition, unit, kind, thesis_value,
-    thesis_low, thesis_high, workbook_value, rel_diff`` (workbook / thesis - 1),
-    ``in_range`` (for quoted ranges: the workbook value lies in it) and ``how``.
+    Columns: ``section, quantity, condition, unit, kind, thesis_value, thesis_low, thesis_high,
+    workbook_value, rel_diff`` (workbook / thesis - 1), ``ci95_low, ci95_high`` (road rows: the 95 %
+    interval over the seed ensemble), ``interval`` (how it was obtained), ``in_range`` (for quoted
+    ranges: the workbook value lies in it), ``agrees`` and ``verdict`` (within 10 % of the thesis, or
+    the thesis value inside the interval, or the value inside a quoted range), ``road`` (which roads
+    a road row uses) and ``how``.
     """
     st = st or Studies()
     tv = thesis_values()
@@ -369,12 +489,35 @@ def comparison_table(st: Studies | None = None) -> pd.DataFrame:
     df = tv.copy()
     df["workbook_value"] = [vals[i][0] for i in df.index]
     df["how"] = [vals[i][1] for i in df.index]
+    df["ci95_low"] = [vals[i][2] if len(vals[i]) > 2 else math.nan for i in df.index]
+    df["ci95_high"] = [vals[i][3] if len(vals[i]) > 2 else math.nan for i in df.index]
+    df["interval"] = [vals[i][4] if len(vals[i]) > 2 else "" for i in df.index]
+    df["road"] = [st.road_label if len(vals[i]) > 2 else "" for i in df.index]
     df["rel_diff"] = df["workbook_value"] / df["thesis_value"] - 1.0
     has_range = df["thesis_low"].notna() & df["thesis_high"].notna()
     df["in_range"] = np.where(has_range, (df["workbook_value"] >= df["thesis_low"]) & (df["workbook_value"] <= df["thesis_high"]), np.nan)
+    df["agrees"], df["verdict"] = zip(*[_verdict(r) for _, r in df.iterrows()])
     cols = ["section", "quantity", "condition", "unit", "kind", "thesis_value", "thesis_low", "thesis_high",
-            "workbook_value", "rel_diff", "in_range", "how", "note"]
+            "workbook_value", "rel_diff", "ci95_low", "ci95_high", "interval", "in_range", "agrees", "verdict", "road",
+            "how", "note"]
     return df[cols]
+
+
+AGREE_REL = 0.10  # a row agrees when the workbook is within 10 % of the thesis (or see _verdict)
+
+
+def _verdict(r) -> tuple[bool, str]:
+    """(agrees, why) for one comparison row."""
+    if pd.isna(r.workbook_value):
+        return False, "differs: no value (the event does not occur)"
+    inside = pd.notna(r.ci95_low) and r.ci95_low <= r.thesis_value <= r.ci95_high
+    if abs(r.rel_diff) <= AGREE_REL:
+        return True, "agrees: within 10 %"
+    if inside:
+        return True, "agrees: thesis value inside the 95 % interval"
+    if r.in_range == 1.0:
+        return True, "agrees: inside the quoted range"
+    return False, f"differs by {100 * r.rel_diff:+.0f} %"
 
 
 CHAPTER_SECTIONS = {
