@@ -12,7 +12,7 @@ from regen_suspension import batch
 from regen_suspension import widgets as RW
 
 NB = Path(__file__).resolve().parents[1] / "notebooks"
-EXPECTED = {"speed_kmh", "re_ohm", "flux_density_t", "road_factor", "seed", "out_dir", "figure_formats"}
+EXPECTED = {"speed_kmh", "re_ohm", "flux_density_t", "road_factor", "seed", "stand_in", "out_dir", "figure_formats"}
 
 
 @pytest.mark.parametrize("name", batch.CHAPTERS)
@@ -48,6 +48,7 @@ BAD_VALUES = [
     ("road_factor", "-1", ["road_factor", "-1", "> 0"]),
     ("re_ohm", "-3", ["re_ohm", "-3", ">= 0"]),
     ("figure_formats", "png,jpg", ["figure_formats", "jpg", "png, svg, pdf"]),
+    ("stand_in", "measured", ["stand_in", "'measured'", "two_slope", "single_slope"]),
 ]
 
 

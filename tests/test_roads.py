@@ -125,3 +125,31 @@ def test_malformed_profile_files_are_rejected(tmp_path, text, message):
 def test_missing_profile_file(tmp_path):
     with pytest.raises(rs.ProfileError, match="no such file"):
         rs.read_profile_csv(tmp_path / "nope.csv")
+
+
+def test_two_slope_psd_is_continuous_and_integrates_exactly():
+    r = rs.RandomRoad(gd_n0_m3=3e-4, waviness=2.4, waviness_high=1.6, break_cpm=0.5, length_m=200.0)
+    nb = 0.5
+    below, above = r.psd(np.array([nb * (1 - 1e-9)])), r.psd(np.array([nb * (1 + 1e-9)]))
+    assert below[0] == pytest.approx(above[0], rel=1e-7)  # continuous at the break (1e-9 steps, slope ~2)
+    # slopes on each side
+    assert np.log(r.psd(0.2) / r.psd(0.1)) / np.log(2) == pytest.approx(-2.4, rel=1e-12)
+    assert np.log(r.psd(4.0) / r.psd(2.0)) / np.log(2) == pytest.approx(-1.6, rel=1e-12)
+    n = np.geomspace(r.n_min_cpm, r.n_max_cpm, 400001)
+    # trapezoid on 4e5 log-spaced points: ~1e-9 relative for this smooth integrand
+    assert r.variance_m2() == pytest.approx(np.trapezoid(r.psd(n), n), rel=1e-6)
+    h, _ = r.profile(4096)
+    assert np.var(h) == pytest.approx(r.variance_m2(), rel=1e-12)  # the Fourier series carries the band's variance
+    for bad, msg in (({"break_cpm": 0.5}, "give both"), ({"break_cpm": 20.0, "waviness_high": 1.5}, "inside the band")):
+        with pytest.raises(rs.ParameterError, match=msg):
+            rs.RandomRoad(**bad)
+
+
+def test_band_level_road_with_unit_levels_is_its_power_law():
+    from regen_suspension.calibration import BandLevelRoad
+
+    base = rs.RandomRoad(gd_n0_m3=3e-4, waviness=2.4, length_m=200.0, seed=3)
+    same = BandLevelRoad(gd_n0_m3=3e-4, waviness=2.4, length_m=200.0, seed=3)
+    assert np.allclose(same._coefficients, base._coefficients, rtol=1e-12, atol=0)
+    twice = BandLevelRoad(gd_n0_m3=3e-4, waviness=2.4, length_m=200.0, seed=3, levels=(2.0,) * 9)
+    assert twice.variance_m2() == pytest.approx(2 * base.variance_m2(), rel=1e-12)

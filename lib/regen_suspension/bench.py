@@ -21,6 +21,13 @@ max_rel_err
     both sampled on the sweep's grid and reduced by the same metric code.
 road_case_s
     One 60 s city-road run at 50 km/h with all channels (DataFrame built).
+switched_sweep_s, switched_over_feasible
+    The sine sweep of ``sine_sweep_s`` with the (2.2.1) target and the voltage-switched policy,
+    whose force jumps at the threshold: every switch is located within its step (Illinois on the
+    held mode). The ratio to ``sine_sweep_s`` is the cost of the location.
+switched_peak_trans_default, switched_peak_trans_fine
+    Its body-mode peak of the acceleration transmissibility at 1 Hz with the default step and with
+    0.1 ms (the README quotes it; 2.46 and 2.51 before the switches were located).
 speed_sweep_s
     8 speeds x 2 roads x 4 dampers over the stand-in's full length, metrics only.
 widget_update_s
@@ -220,6 +227,14 @@ def run_benchmark() -> dict:
         assert len(run.df) > 0
 
     out["road_case_s"] = _median_time(road)
+
+    switched = D.regenerative("discontinuous_asymmetric", "voltage_switched")
+    rs.sine_sweep(SINE_FREQS[:4], 0.01, switched)
+    out["switched_sweep_s"] = _median_time(lambda: rs.sine_sweep(SINE_FREQS, 0.01, switched))
+    out["switched_over_feasible"] = out["switched_sweep_s"] / out["sine_sweep_s"]
+    one = rs.SineRoad(0.01, 1.0)
+    out["switched_peak_trans_default"] = float(rs.simulate(one, switched, None, 20.0).metrics()["acc_trans"])
+    out["switched_peak_trans_fine"] = float(rs.simulate(one, switched, None, 20.0, dt_s=1e-4).metrics()["acc_trans"])
 
     roads = [rs.city_road(), rs.offroad_road()]
     names = ["conventional", "discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric"]

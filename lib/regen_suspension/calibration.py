@@ -41,6 +41,8 @@ from scipy import optimize, stats
 
 from .dampers import conventional, regenerative
 from .metrics import road_metrics
+from dataclasses import dataclass
+
 from .roads import RandomRoad, STAND_INS, data_dir, iso8608_class_of
 from .simulation import prepare_case, run_many
 
@@ -209,6 +211,79 @@ def fit(seeds=ENSEMBLE_SEEDS, verbose: bool = False, profile: bool = True, max_n
     return rec
 
 
+#: octave-like bands of the free-form feasibility check, cycles/m
+BAND_EDGES_CPM = (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
+
+
+@dataclass(frozen=True)
+class BandLevelRoad(RandomRoad):
+    """A diagnostic road: the single-power-law PSD multiplied by ``levels[b]`` in band b of ``edges``.
+
+    Not a stand-in: with one free level per band it can take almost any shape, which is what the
+    feasibility check needs (can *any* PSD meet the four numbers?).
+    """
+
+    edges: tuple = BAND_EDGES_CPM
+    levels: tuple = (1.0,) * (len(BAND_EDGES_CPM) - 1)
+
+    def psd(self, n_cpm):
+        n = np.asarray(n_cpm, float)
+        m = np.zeros(np.shape(n))
+        for b, lv in enumerate(self.levels):
+            m = np.where((n >= self.edges[b]) & (n < self.edges[b + 1]), lv, m)
+        return super().psd(n) * m
+
+    def band_integral(self, lo_cpm, hi_cpm):
+        lo, hi = np.asarray(lo_cpm, float), np.asarray(hi_cpm, float)
+        total = 0.0
+        for b, lv in enumerate(self.levels):
+            a, c = self.edges[b], self.edges[b + 1]
+            total = total + lv * super().band_integral(np.clip(lo, a, c), np.clip(hi, a, c))
+        return total
+
+
+def _band_targets(log_levels, seeds, base: dict) -> np.ndarray:
+    dampers = {"conventional": conventional(), "continuous_asymmetric": regenerative("continuous_asymmetric")}
+    cases = []
+    for s in seeds:
+        for _, road, dname, speed, _, _, _ in TARGETS:
+            r = BandLevelRoad(gd_n0_m3=base["gd_n0_m3"], waviness=base["waviness"], length_m=LENGTH_M, seed=int(s),
+                              road_factor=OFFROAD_FACTOR if road == "offroad" else 1.0,
+                              levels=tuple(float(math.exp(x)) for x in log_levels))
+            cases.append(prepare_case(r, dampers[dname], speed, None, record_dt_s=1e-3))
+    df = run_many(cases, lambda run: road_metrics(run, 2.0, energy=True), errors="raise")
+    vals = np.array([df.iloc[q][TARGETS[q % len(TARGETS)][4]] for q in range(len(cases))]).reshape(len(seeds), -1)
+    return vals.mean(axis=0)
+
+
+def band_feasibility(seeds=ENSEMBLE_SEEDS, verbose: bool = False, max_nfev: int = 12) -> dict:
+    """Can a PSD of *any* shape meet the four numbers? A free level in each band of :data:`BAND_EDGES_CPM`.
+
+    Starts from the single-slope stand-in (all levels 1) and minimises the log-misfit of the four
+    ensemble means over the nine log-levels (bounded to a factor 1000 either way). Nine unknowns for
+    four numbers: a solution, if one exists, is far from unique; the result says whether the misfit
+    can be driven to zero, and with which band levels (the minimum-change solution from the start).
+    """
+    with open(data_dir() / STAND_INS["single_slope"][0]) as fh:
+        base = json.load(fh)
+    goal = np.log([t[5] for t in TARGETS])
+    nb = len(BAND_EDGES_CPM) - 1
+
+    def resid(x):
+        r = np.log(_band_targets(x, seeds, base)) - goal
+        if verbose:
+            print("  levels " + " ".join(f"{math.exp(v):.3g}" for v in x) + "  log-residuals "
+                  + " ".join(f"{q:+.2e}" for q in r), flush=True)
+        return r
+
+    sol = optimize.least_squares(resid, np.zeros(nb), bounds=(np.full(nb, -math.log(1e3)), np.full(nb, math.log(1e3))),
+                                 diff_step=1e-2, xtol=1e-6, ftol=1e-8, max_nfev=max_nfev)
+    return {"band_edges_cpm": list(BAND_EDGES_CPM), "levels": np.exp(sol.x).tolist(),
+            "log_residuals": sol.fun.tolist(), "rms_log_residual": float(np.sqrt(np.mean(sol.fun**2))),
+            "nfev": int(sol.nfev), "message": str(sol.message),
+            "start_log_residuals": (np.log(_band_targets(np.zeros(nb), seeds, base)) - goal).tolist()}
+
+
 def single_slope_on_ensemble(seeds=ENSEMBLE_SEEDS) -> list:
     """The four targets on the single-slope stand-in, as ensemble means (for the before/after report)."""
     with open(data_dir() / STAND_INS["single_slope"][0]) as fh:
@@ -231,6 +306,8 @@ def main(argv=None) -> None:
     args = sys.argv[1:] if argv is None else argv
     rec = fit(verbose=True, profile="--no-profile" not in args, max_nfev=3 if "--quick" in args else 40)
     rec["single_slope_on_ensemble"] = single_slope_on_ensemble()
+    if "--no-bands" not in args:
+        rec["band_feasibility"] = band_feasibility(verbose=True)
     path = data_dir() / STAND_INS["two_slope"][0]
     path.write_text(json.dumps(rec, indent=2) + "\n")
     print(f"wrote {path}: Gd(n0) = {rec['gd_n0_m3']:.4e} m^3 (ISO 8608 class {rec['iso8608_class']}), "
