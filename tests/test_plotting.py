@@ -57,10 +57,11 @@ def test_time_history_shows_the_mode_in_a_strip_not_shading():
 
 
 def test_labels_carry_the_values_in_use():
-    assert rs.city_road().scaled(2.0).name == "city (calibrated stand-in) x2"
-    assert rs.offroad_road().scaled(2.0).name == "off-road (city stand-in x1.5) x2"
+    assert rs.city_road().scaled(2.0).name == "city (two-slope stand-in) x2"
+    assert rs.offroad_road().scaled(2.0).name == "off-road (two-slope stand-in x1.5) x2"
+    assert rs.city_road(stand_in="single_slope").name == "city (single-slope stand-in)"
     assert rs.city_road().scaled(2.0).road_factor == 2.0 and rs.offroad_road().scaled(2.0).road_factor == 3.0
-    assert rs.city_road(road_factor=1.0).name == "city (calibrated stand-in)"
+    assert rs.city_road(road_factor=1.0).name == "city (two-slope stand-in)"
     note = P.settings_note(b=(1.5, 1.37, "B = {:g} T"), seed=(2008, 2008, "seed {}"))
     assert note == ", B = 1.5 T"
     assert rs.sweeps.damper_label(rs.fixed_re(40.0)) == "fixed_re 40 ohm"

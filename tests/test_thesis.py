@@ -81,9 +81,12 @@ def test_single_slope_stand_in_is_kept_by_name():
     old = json.loads((data_dir() / "city_road_standin_single_slope.json").read_text())
     road = rs.city_road(stand_in="single_slope")
     assert not road.two_slope and road.waviness == old["waviness"] and "single-slope" in road.name
-    # its own calibration: 0.35 and 1.45 m/s^2 on seed 2008, to the stored root-finder precision
+    # its own calibration: 0.35 and 1.45 m/s^2 on seed 2008. 1e-4: the fit sampled every step (0.45 ms at
+    # 80 km/h), the sweep samples at 1 ms (measured 8e-6)
     got = rs.speed_sweep([10.0, 80.0], road, "conventional")["rms_acc_mps2"].to_numpy()
-    assert np.allclose(got, [old["achieved_rms_acc_mps2"]["10"], old["achieved_rms_acc_mps2"]["80"]], rtol=1e-6)
+    assert np.allclose(got, [old["achieved_rms_acc_mps2"]["10"], old["achieved_rms_acc_mps2"]["80"]], rtol=1e-4)
+    # its ensemble is the two-slope fit's 8 seeds, so the two roads are compared on the same realisations
+    assert rs.roads.ensemble_seeds("single_slope") == rs.roads.ensemble_seeds("two_slope")
     with pytest.raises(rs.ParameterError, match="stand_in = 'measured': must be one of"):
         rs.city_road(stand_in="measured")
 

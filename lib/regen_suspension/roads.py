@@ -340,7 +340,7 @@ class RandomRoad(Road):
     def scaled(self, factor: float) -> "RandomRoad":
         """Copy with the PSD multiplied by ``factor`` (> 0); the name says so when factor != 1.
 
-        ``city_road().scaled(2)`` is named ``"city (calibrated stand-in) x2"``, so every table and
+        ``city_road().scaled(2)`` is named ``"city (two-slope stand-in) x2"``, so every table and
         figure label carries the roughness actually in use.
         """
         f = check_positive("road_factor", factor, "PSD multiplier, -")

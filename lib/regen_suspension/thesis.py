@@ -219,6 +219,7 @@ def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
         except Exception:  # a damaged or foreign file is recomputed, never trusted
             pass
     st = Studies(stand_in=stand_in)
+    comparison_table(st)  # kept with the studies, so every notebook reads it instead of recomputing it
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     with os.fdopen(fd, "wb") as fh:
@@ -481,6 +482,9 @@ def comparison_table(st: Studies | None = None) -> pd.DataFrame:
     a road row uses) and ``how``.
     """
     st = st or Studies()
+    cached = st.__dict__.get("_comparison")
+    if cached is not None:  # the bootstrap takes ~10 s; a Studies object computes its table once
+        return cached.copy()
     tv = thesis_values()
     vals = workbook_values(st)
     missing = set(tv.index) - set(vals)
@@ -500,7 +504,8 @@ def comparison_table(st: Studies | None = None) -> pd.DataFrame:
     cols = ["section", "quantity", "condition", "unit", "kind", "thesis_value", "thesis_low", "thesis_high",
             "workbook_value", "rel_diff", "ci95_low", "ci95_high", "interval", "in_range", "agrees", "verdict", "road",
             "how", "note"]
-    return df[cols]
+    st._comparison = df[cols]
+    return st._comparison.copy()
 
 
 AGREE_REL = 0.10  # a row agrees when the workbook is within 10 % of the thesis (or see _verdict)
