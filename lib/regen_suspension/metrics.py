@@ -465,7 +465,8 @@ def _switching(w: dict, run):
     n = np.asarray(w["mode"]).size
     if not run.damper.is_electrical:
         return np.zeros(n - 1), np.zeros(n, bool), (np.empty(0, int), np.empty(0))
-    pts = switch_points(w, run)
+    # located switches only where the force jumps; elsewhere the trapezoid and the charging split are second order
+    pts = switch_points(w, run) if _force_jumps(run) else (np.empty(0, int), np.empty(0))
     return charging_split(w, run, pts), np.asarray(w["mode"]) == L.MODE_CHARGING, pts
 
 

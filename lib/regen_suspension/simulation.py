@@ -162,6 +162,12 @@ def _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p):
     y0, y1, y2, y3, y4, changed = _rk4_piece(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p)
     if not changed:
         return y0, y1, y2, y3, y4
+    return _pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, sa, sc, dt, p):
+    """RK4 over [sa, sc] of the step in SUBSTEPS equal pieces."""
     for m in range(SUBSTEPS):
         qa = sa + (sc - sa) * m / SUBSTEPS
         qc = sa + (sc - sa) * (m + 1.0) / SUBSTEPS
@@ -290,7 +296,7 @@ def _substeps(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, dt, p):
     """Redo a step that straddles a kink in SUBSTEPS pieces, or locate the switch where the force jumps."""
     if _force_can_jump(p):
         return _located(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, dt, p)
-    return _kinked_pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, 0.0, 1.0, dt, p)
+    return _pieces(x0, x1, x2, x3, x4, u0, w0, u1, w1, u2, w2, 0.0, 1.0, dt, p)  # the full step was seen to straddle
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -308,7 +314,7 @@ def _run_one(p, dt, n_steps, xo, vo, sine, y0, rec_start, stride, out):
     from, so recording costs no extra evaluation.
     """
     y = y0.copy()
-    p = p.copy()  # _located holds a mode through p[FORCE_MODE]; the caller's vector stays untouched
+    # _located holds a mode through p[FORCE_MODE] and restores it before it returns
     h2 = 0.5 * dt
     h6 = dt / 6.0
     amp, om = sine[0], sine[1]
