@@ -72,18 +72,23 @@ def road_of(theta, seed: int, road_factor: float = 1.0, length_m: float = LENGTH
                       n_min_cpm=BAND_CPM[0], n_max_cpm=n_max_cpm, label="calibration")
 
 
-def target_values(theta, seeds=ENSEMBLE_SEEDS, length_m: float = LENGTH_M, n_max_cpm: float = BAND_CPM[1]) -> np.ndarray:
-    """The four target metrics of road ``theta`` for each seed: array (len(seeds), 4)."""
+def ensemble_targets(make_road, seeds=ENSEMBLE_SEEDS) -> np.ndarray:
+    """The four target metrics per seed, array (len(seeds), 4); ``make_road(seed, road_factor)`` builds each road."""
     dampers = {"conventional": conventional(), "continuous_asymmetric": regenerative("continuous_asymmetric")}
     cases = []
     for s in seeds:
         for _, road, dname, speed, _, _, _ in TARGETS:
-            r = road_of(theta, s, OFFROAD_FACTOR if road == "offroad" else 1.0, length_m, n_max_cpm)
+            r = make_road(int(s), OFFROAD_FACTOR if road == "offroad" else 1.0)
             cases.append(prepare_case(r, dampers[dname], speed, None, record_dt_s=1e-3))
     df = run_many(cases, lambda run: road_metrics(run, 2.0, energy=True), errors="raise")
     cols = [t[4] for t in TARGETS]
     vals = np.array([df.iloc[q][cols[q % len(TARGETS)]] for q in range(len(cases))], float)
     return vals.reshape(len(seeds), len(TARGETS))
+
+
+def target_values(theta, seeds=ENSEMBLE_SEEDS, length_m: float = LENGTH_M, n_max_cpm: float = BAND_CPM[1]) -> np.ndarray:
+    """The four target metrics of road ``theta`` for each seed: array (len(seeds), 4)."""
+    return ensemble_targets(lambda sd, factor: road_of(theta, sd, factor, length_m, n_max_cpm), seeds)
 
 
 def log_residuals(theta, seeds=ENSEMBLE_SEEDS, n_max_cpm: float = BAND_CPM[1]) -> np.ndarray:
@@ -243,17 +248,10 @@ class BandLevelRoad(RandomRoad):
 
 
 def _band_targets(log_levels, seeds, base: dict) -> np.ndarray:
-    dampers = {"conventional": conventional(), "continuous_asymmetric": regenerative("continuous_asymmetric")}
-    cases = []
-    for s in seeds:
-        for _, road, dname, speed, _, _, _ in TARGETS:
-            r = BandLevelRoad(gd_n0_m3=base["gd_n0_m3"], waviness=base["waviness"], length_m=LENGTH_M, seed=int(s),
-                              road_factor=OFFROAD_FACTOR if road == "offroad" else 1.0,
-                              levels=tuple(float(math.exp(x)) for x in log_levels))
-            cases.append(prepare_case(r, dampers[dname], speed, None, record_dt_s=1e-3))
-    df = run_many(cases, lambda run: road_metrics(run, 2.0, energy=True), errors="raise")
-    vals = np.array([df.iloc[q][TARGETS[q % len(TARGETS)][4]] for q in range(len(cases))]).reshape(len(seeds), -1)
-    return vals.mean(axis=0)
+    levels = tuple(float(math.exp(x)) for x in log_levels)
+    return ensemble_targets(lambda sd, factor: BandLevelRoad(
+        gd_n0_m3=base["gd_n0_m3"], waviness=base["waviness"], length_m=LENGTH_M, seed=sd, road_factor=factor,
+        levels=levels), seeds).mean(axis=0)
 
 
 def band_feasibility(seeds=ENSEMBLE_SEEDS, verbose: bool = False, max_nfev: int = 12) -> dict:
@@ -288,15 +286,8 @@ def single_slope_on_ensemble(seeds=ENSEMBLE_SEEDS) -> list:
     """The four targets on the single-slope stand-in, as ensemble means (for the before/after report)."""
     with open(data_dir() / STAND_INS["single_slope"][0]) as fh:
         old = json.load(fh)
-    dampers = {"conventional": conventional(), "continuous_asymmetric": regenerative("continuous_asymmetric")}
-    cases = []
-    for s in seeds:
-        for _, road, dname, speed, _, _, _ in TARGETS:
-            r = RandomRoad(gd_n0_m3=old["gd_n0_m3"], waviness=old["waviness"], length_m=LENGTH_M, seed=int(s),
-                           road_factor=OFFROAD_FACTOR if road == "offroad" else 1.0)
-            cases.append(prepare_case(r, dampers[dname], speed, None, record_dt_s=1e-3))
-    df = run_many(cases, lambda run: road_metrics(run, 2.0, energy=True), errors="raise")
-    vals = np.array([df.iloc[q][TARGETS[q % len(TARGETS)][4]] for q in range(len(cases))]).reshape(len(seeds), -1)
+    vals = ensemble_targets(lambda sd, factor: RandomRoad(gd_n0_m3=old["gd_n0_m3"], waviness=old["waviness"],
+                                                          length_m=LENGTH_M, seed=sd, road_factor=factor), seeds)
     m, lo, hi = interval95(vals)
     return [{"id": t[0], "thesis_value": t[5], "ensemble_mean": float(m[q]), "ci95_low": float(lo[q]),
              "ci95_high": float(hi[q])} for q, t in enumerate(TARGETS)]

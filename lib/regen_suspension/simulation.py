@@ -189,11 +189,16 @@ def switch_velocity(za, zb, p):
         if lo <= z0 <= hi and not (lo <= -z0 <= hi and abs(za + z0) < abs(za - z0)):
             return z0
         return -z0
-    ma = _controller_jit(za, p)[0]
-    lo, hi = za, zb
+    return _bisect_mode(za, zb, p)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _bisect_mode(lo, hi, p):
+    """The relative velocity between lo and hi (modes differ there) where the controller's mode switches."""
+    mode_lo = _controller_jit(lo, p)[0]
     for _ in range(64):
         mid = 0.5 * (lo + hi)
-        if _controller_jit(mid, p)[0] == ma:
+        if _controller_jit(mid, p)[0] == mode_lo:
             lo = mid
         else:
             hi = mid
@@ -443,14 +448,7 @@ def mode_transitions(zd_min, zd_max, p, n):
         z = zd_min + q * h
         cur = _controller_jit(z, p)[0]
         if cur != prev:
-            lo, hi = z - h, z
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                if _controller_jit(mid, p)[0] == prev:
-                    lo = mid
-                else:
-                    hi = mid
-            out[k] = 0.5 * (lo + hi)
+            out[k] = _bisect_mode(z - h, z, p)
             k += 1
         prev = cur
     return out[:k]
