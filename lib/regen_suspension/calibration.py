@@ -64,12 +64,11 @@ START = (-7.7683, 1.0, 2.8583, -1.7548)
 BOUNDS = ([math.log(1e-6), 1.0, 0.5, math.log(0.03)], [math.log(1e-2), 4.0, 4.0, math.log(3.0)])
 
 
-def road_of(theta, seed: int, road_factor: float = 1.0, length_m: float = LENGTH_M,
-            n_max_cpm: float = BAND_CPM[1]) -> RandomRoad:
-    """The two-slope road of parameter vector ``theta`` (:data:`PARAMS`), band edge ``n_max_cpm``."""
+def road_of(theta, seed: int, road_factor: float = 1.0, length_m: float = LENGTH_M) -> RandomRoad:
+    """The two-slope road of parameter vector ``theta`` (:data:`PARAMS`)."""
     return RandomRoad(gd_n0_m3=math.exp(theta[0]), waviness=float(theta[1]), waviness_high=float(theta[2]),
                       break_cpm=math.exp(theta[3]), road_factor=road_factor, length_m=length_m, seed=int(seed),
-                      n_min_cpm=BAND_CPM[0], n_max_cpm=n_max_cpm, label="calibration")
+                      n_min_cpm=BAND_CPM[0], n_max_cpm=BAND_CPM[1], label="calibration")
 
 
 def ensemble_targets(make_road, seeds=ENSEMBLE_SEEDS) -> np.ndarray:
@@ -86,18 +85,18 @@ def ensemble_targets(make_road, seeds=ENSEMBLE_SEEDS) -> np.ndarray:
     return vals.reshape(len(seeds), len(TARGETS))
 
 
-def target_values(theta, seeds=ENSEMBLE_SEEDS, length_m: float = LENGTH_M, n_max_cpm: float = BAND_CPM[1]) -> np.ndarray:
+def target_values(theta, seeds=ENSEMBLE_SEEDS, length_m: float = LENGTH_M) -> np.ndarray:
     """The four target metrics of road ``theta`` for each seed: array (len(seeds), 4)."""
-    return ensemble_targets(lambda sd, factor: road_of(theta, sd, factor, length_m, n_max_cpm), seeds)
+    return ensemble_targets(lambda sd, factor: road_of(theta, sd, factor, length_m), seeds)
 
 
-def log_residuals(theta, seeds=ENSEMBLE_SEEDS, n_max_cpm: float = BAND_CPM[1]) -> np.ndarray:
+def log_residuals(theta, seeds=ENSEMBLE_SEEDS) -> np.ndarray:
     """log(ensemble mean / thesis value) of the four targets."""
-    v = target_values(theta, seeds, n_max_cpm=n_max_cpm).mean(axis=0)
+    v = target_values(theta, seeds).mean(axis=0)
     return np.log(v / np.array([t[5] for t in TARGETS]))
 
 
-def _fit(theta0, free, seeds, verbose, n_max_cpm=BAND_CPM[1], max_nfev=40):
+def _fit(theta0, free, seeds, verbose, max_nfev=40):
     """Least squares over the parameters flagged in ``free``, the others held at theta0."""
     theta0 = np.asarray(theta0, float)
     idx = np.flatnonzero(free)
@@ -105,7 +104,7 @@ def _fit(theta0, free, seeds, verbose, n_max_cpm=BAND_CPM[1], max_nfev=40):
     def resid(x):
         th = theta0.copy()
         th[idx] = x
-        r = log_residuals(th, seeds, n_max_cpm)
+        r = log_residuals(th, seeds)
         if verbose:
             print("  " + " ".join(f"{p}={v:+.4f}" for p, v in zip(PARAMS, th)) + "  log-residuals "
                   + " ".join(f"{q:+.2e}" for q in r), flush=True)
