@@ -12,13 +12,15 @@ from regen_suspension import batch
 from regen_suspension import widgets as RW
 
 NB = Path(__file__).resolve().parents[1] / "notebooks"
-EXPECTED = {"speed_kmh", "re_ohm", "flux_density_t", "road_factor", "seed", "stand_in", "out_dir", "figure_formats"}
+EXPECTED = {"speed_kmh", "re_ohm", "flux_density_t", "road_factor", "seed", "stand_in", "out_dir", "figure_formats",
+            "metrics_path"}
+EXTRA = {"04_energy_regeneration": {"damper"}}  # the damper of its headline numbers
 
 
 @pytest.mark.parametrize("name", batch.CHAPTERS)
 def test_every_chapter_has_the_parameters_cell(name):
     params = batch.notebook_parameters(NB / f"{name}.ipynb")
-    assert set(params) == EXPECTED
+    assert set(params) == EXPECTED | EXTRA.get(name, set())
     assert isinstance(params["speed_kmh"], float) and params["out_dir"] == ""
 
 
@@ -30,7 +32,7 @@ def test_papermill_reads_every_parameter_line():
 
     for name in batch.CHAPTERS:
         found = {p.name for p in _infer_parameters(load_notebook_node(str(NB / f"{name}.ipynb")))}
-        assert found == EXPECTED, name
+        assert found == EXPECTED | EXTRA.get(name, set()), name
 
 
 def test_misspelt_parameter_is_an_error(tmp_path):

@@ -22,7 +22,7 @@ from regen_suspension import batch
 # a value for every parameter that differs from the default and stays in range
 VARIANTS = {"speed_kmh": 70.0, "re_ohm": 120.0, "flux_density_t": 1.1, "road_factor": 2.0, "seed": 7,
             "stand_in": "single_slope",
-            "figure_formats": "png,svg"}
+            "figure_formats": "png,svg", "damper": "continuous_symmetric", "metrics_path": "__METRICS__"}
 TABLES = {"02_regenerative_damper": {"generator_report.csv", "inductance_study.csv", "inductance_road_effect.csv"},
           "03_ride_and_tire_loads": {"ride_speed_sweep.csv", "ride_at_speed.csv", "sine_sweep_conventional.csv"},
           "04_energy_regeneration": {"energy_speed_sweep.csv", "policy_comparison.csv", "fixed_re_harvest.csv"},
@@ -101,9 +101,10 @@ def test_every_parameter_changes_an_output_of_its_notebook(made, tmp_path):
                                             "04_energy_regeneration", "02_regenerative_damper").index):
         nb = batch.NOTEBOOK_DIR / f"{name}.ipynb"
         params = set(batch.notebook_parameters(nb)) - {"out_dir"}  # out_dir: the tests above
-        assert params == set(VARIANTS), f"{name}: a parameter without a test value"
+        assert params <= set(VARIANTS), f"{name}: a parameter without a test value"
         for p in params:
-            jobs[(name, p)] = (nb, p, VARIANTS[p], made / f"{name}.ipynb", tmp_path / name / p,
+            value = str(tmp_path / name / "metrics.json") if p == "metrics_path" else VARIANTS[p]
+            jobs[(name, p)] = (nb, p, value, made / f"{name}.ipynb", tmp_path / name / p,
                                made / ".staging" / name)
     # the control: the defaults again change nothing, so every change below is the parameter's
     jobs[("02_regenerative_damper", "control")] = (batch.NOTEBOOK_DIR / "02_regenerative_damper.ipynb", "speed_kmh", 50.0,
@@ -116,3 +117,6 @@ def test_every_parameter_changes_an_output_of_its_notebook(made, tmp_path):
     idle = sorted(k for k, v in results.items() if v is None)
     assert not idle, f"parameters that change no output: {idle}"
     assert all(re.match(r"cell \d+ ", v) for v in results.values())
+    for name in batch.CHAPTERS:  # metrics_path: the notebook wrote its headline numbers there
+        written = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert written["city_rms_acc_mps2"] > 0 and written["speed_kmh"] == 50.0, name

@@ -90,6 +90,7 @@ def _check_formats(v):
 
 def _range_checks() -> dict:
     """{parameter: check} - each builds the package's own objects, so the limits are the model's."""
+    from .dampers import damper as damper_by_name
     from .dampers import fixed_re
     from .parameters import thesis_generator
     from .roads import city_road
@@ -101,6 +102,7 @@ def _range_checks() -> dict:
         "road_factor": lambda v: city_road().scaled(v),
         "seed": lambda v: city_road(seed=v),
         "stand_in": lambda v: city_road(stand_in=v),
+        "damper": lambda v: damper_by_name(v, re_ohm=0.0),  # the name; fixed_re takes the notebook's re_ohm
         "figure_formats": _check_formats,
     }
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import math
 
+import numba
 import numpy as np
 import pandas as pd
 from scipy import fft as sfft
@@ -136,21 +137,78 @@ def switch_aware_mean(x, theta, charging, zero_in_shunt: bool = False, points=No
     in shunt (``zero_in_shunt``: battery, diode and r_b terms), otherwise the
     mean of the two ends.
     """
-    x = np.asarray(x, float)
-    c = np.asarray(charging, bool)
-    xa, xb, ca, cb = x[:-1], x[1:], c[:-1], c[1:]
-    trap = 0.5 * (xa + xb)
-    pure = ((ca & cb) & (theta >= 1.0)) | ((~ca & ~cb) & (theta <= 0.0))
-    x_ch = np.where(ca & cb, trap, np.where(ca, xa, np.where(cb, xb, trap)))
-    unsampled_shunt = 0.0 * trap if zero_in_shunt else trap
-    x_sh = np.where(~ca & ~cb, trap, np.where(~ca, xa, np.where(~cb, xb, unsampled_shunt)))
-    seg = np.where(pure, trap, theta * x_ch + (1.0 - theta) * x_sh)
-    if points is not None and points[0].size:
-        # located switches (switch_points): a trapezoid on each side of the switch, up to its limit
-        k, phi = points
-        left, right = _one_sided(x, k, phi)
-        seg[k] = 0.5 * (xa[k] + left) * phi + 0.5 * (right + xb[k]) * (1.0 - phi)
-    return float(seg.mean())
+    x = np.ascontiguousarray(x, float)
+    k, phi = (np.empty(0, np.int64), np.empty(0)) if points is None else points
+    return float(_switch_aware_sum(x, np.ascontiguousarray(theta, float), np.ascontiguousarray(charging, np.bool_),
+                                   bool(zero_in_shunt), False, np.asarray(k, np.int64), np.asarray(phi, float))
+                 / (x.size - 1))
+
+
+def switch_aware_mean_square(x, theta, charging, zero_in_shunt: bool = False, points=None) -> float:
+    """:func:`switch_aware_mean` of ``x * x``, without forming the square."""
+    x = np.ascontiguousarray(x, float)
+    k, phi = (np.empty(0, np.int64), np.empty(0)) if points is None else points
+    return float(_switch_aware_sum(x, np.ascontiguousarray(theta, float), np.ascontiguousarray(charging, np.bool_),
+                                   bool(zero_in_shunt), True, np.asarray(k, np.int64), np.asarray(phi, float))
+                 / (x.size - 1))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _switch_aware_sum(x, theta, c, zero_in_shunt, square, k, phi):
+    """Sum over the sample intervals of :func:`switch_aware_mean`'s segment values, in one pass.
+
+    ``square``: of x * x. Located switches (``k``, ``phi``) replace their interval's value.
+    """
+    n = x.size
+    total = 0.0
+    for i in range(n - 1):
+        xa = x[i] * x[i] if square else x[i]
+        xb = x[i + 1] * x[i + 1] if square else x[i + 1]
+        ca, cb = c[i], c[i + 1]
+        trap = 0.5 * (xa + xb)
+        th = theta[i]
+        if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
+            total += trap
+            continue
+        if ca and cb:
+            x_ch = trap
+        elif ca:
+            x_ch = xa
+        elif cb:
+            x_ch = xb
+        else:
+            x_ch = trap
+        if (not ca) and (not cb):
+            x_sh = trap
+        elif not ca:
+            x_sh = xa
+        elif not cb:
+            x_sh = xb
+        else:
+            x_sh = 0.0 if zero_in_shunt else trap
+        total += th * x_ch + (1.0 - th) * x_sh
+    for q in range(k.size):  # located switches: a trapezoid on each side of the switch, up to its limit
+        j = k[q]
+        s = phi[q]
+        r = s - 1.0
+        v = np.empty(6)
+        for m in range(6):
+            v[m] = x[j - 2 + m] * x[j - 2 + m] if square else x[j - 2 + m]
+        left = v[2] * (s + 1.0) * (s + 2.0) / 2.0 - v[1] * s * (s + 2.0) + v[0] * s * (s + 1.0) / 2.0
+        right = v[3] * (r - 1.0) * (r - 2.0) / 2.0 - v[4] * r * (r - 2.0) + v[5] * r * (r - 1.0) / 2.0
+        # undo the interval's unlocated value, then add the located one
+        xa, xb = v[2], v[3]
+        ca, cb = c[j], c[j + 1]
+        trap = 0.5 * (xa + xb)
+        th = theta[j]
+        if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
+            old = trap
+        else:
+            x_ch = trap if (ca and cb) else (xa if ca else (xb if cb else trap))
+            x_sh = trap if ((not ca) and (not cb)) else (xa if not ca else (xb if not cb else (0.0 if zero_in_shunt else trap)))
+            old = th * x_ch + (1.0 - th) * x_sh
+        total += 0.5 * (xa + left) * s + 0.5 * (right + xb) * (1.0 - s) - old
+    return total
 
 
 #: power terms that are exactly zero while the switch is on A-C (shunt)
@@ -191,7 +249,14 @@ def switch_points(w: dict, run):
 
     zd = np.asarray(w["zdot_mps"], float)
     p = run.case.p
-    zs = np.array([switch_velocity(float(zd[j]), float(zd[j + 1]), p) for j in k])
+    if p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] != L.POLICY_FEASIBLE:  # closed form, as switch_velocity
+        z0 = (p[L.E_B] + p[L.E_D]) / p[L.K_MOTOR]
+        za, zb = zd[k], zd[k + 1]
+        lo, hi = np.minimum(za, zb), np.maximum(za, zb)
+        pos = (lo <= z0) & (z0 <= hi) & ~((lo <= -z0) & (-z0 <= hi) & (np.abs(za + z0) < np.abs(za - z0)))
+        zs = np.where(pos, z0, -z0)
+    else:
+        zs = np.array([switch_velocity(float(zd[j]), float(zd[j + 1]), p) for j in k])
     # quadratic through (-2, z[k-2]), (-1, z[k-1]), (0, z[k]): z(s) = c0 + c1 s + c2 s^2
     c0 = zd[k]
     c1 = 0.5 * (3.0 * zd[k] - 4.0 * zd[k - 1] + zd[k - 2])
@@ -303,7 +368,7 @@ def sine_metrics(run, periods: int | None = None) -> pd.Series:
         })
         if run.damper.kind == L.KIND_CONTROLLED:
             err = w["force_n"] - w["target_n"]
-            out["tracking_rms_n"] = float(np.sqrt(switch_aware_mean(err * err, theta, charging, points=pts)))
+            out["tracking_rms_n"] = float(np.sqrt(switch_aware_mean_square(err, theta, charging, points=pts)))
     return pd.Series(out)
 
 
@@ -417,7 +482,7 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     theta, charging, pts = _switching(df, run)
     if _force_jumps(run):
         acc_mean = switch_aware_mean(acc, theta, charging, points=pts)
-        rms_acc = math.sqrt(max(switch_aware_mean(acc * acc, theta, charging, points=pts) - acc_mean**2, 0.0))
+        rms_acc = math.sqrt(max(switch_aware_mean_square(acc, theta, charging, points=pts) - acc_mean**2, 0.0))
     else:  # the force is continuous at every switch: plain sample moments (independent of where k puts the switches)
         rms_acc = float(np.sqrt(np.mean((acc - acc.mean()) ** 2)))
     out = {
@@ -440,7 +505,7 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
         x = df[k]
         z = k in ZERO_IN_SHUNT
         out[f"mean_{k}"] = switch_aware_mean(x, theta, charging, z, pts)
-        out[f"rms_{k}"] = math.sqrt(switch_aware_mean(x * x, theta, charging, z, pts))
+        out[f"rms_{k}"] = math.sqrt(switch_aware_mean_square(x, theta, charging, z, pts))
     if run.damper.is_electrical:
         out["efficiency_mean"] = out["mean_pob_w"] / out["mean_pog_w"] if out["mean_pog_w"] > 0 else float("nan")
         out["efficiency_rms"] = out["rms_pob_w"] / out["rms_pog_w"] if out["rms_pog_w"] > 0 else float("nan")
@@ -475,8 +540,8 @@ def _tracking_rel(w: dict, theta, charging, pts, run) -> float:
     err = w["force_n"] - w["target_n"]
     if not _force_jumps(run):
         return float(np.sqrt(np.mean(err * err)) / np.sqrt(np.mean(w["target_n"] ** 2)))
-    return float(np.sqrt(switch_aware_mean(err * err, theta, charging, points=pts))
-                 / np.sqrt(switch_aware_mean(w["target_n"] ** 2, theta, charging, points=pts)))
+    return float(np.sqrt(switch_aware_mean_square(err, theta, charging, points=pts))
+                 / np.sqrt(switch_aware_mean_square(w["target_n"], theta, charging, points=pts)))
 
 
 def road_psds(run, settle_s: float = 2.0, resolution_hz: float = 0.1) -> pd.DataFrame:

@@ -87,3 +87,56 @@ def save_table(df, out_dir, name: str) -> Path:
     df.to_csv(tmp)
     os.replace(tmp, path)
     return path
+
+
+def source_key() -> str:
+    """Hash of everything results depend on: the package's source and the data files."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).parent.glob("*.py")) + sorted(p for p in data_dir().iterdir() if p.is_file()):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def write_atomic(path, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes it private
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_metrics(metrics_path, metrics: dict) -> Path | None:
+    """A notebook's headline numbers as JSON at ``metrics_path`` (its parameter; ``""`` writes nothing).
+
+    Written atomically; numpy scalars become plain numbers and NaN becomes null. Returns the path.
+    """
+    import json
+    import math
+
+    if not str(metrics_path):
+        return None
+
+    def plain(v):
+        if hasattr(v, "item"):
+            v = v.item()
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        return v
+
+    text = json.dumps({str(k): plain(v) for k, v in metrics.items()}, indent=1, sort_keys=True)
+    return write_atomic(Path(metrics_path), text + "\n")

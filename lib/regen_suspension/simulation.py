@@ -43,6 +43,12 @@ from .parameters import (CircuitParams, GeneratorParams, ParameterError, Vehicle
                          thesis_circuit, thesis_generator, thesis_vehicle)
 from .roads import Road, SineRoad
 
+#: numba's threading layer, pinned so that a machine with TBB installed runs what every other runs: GNU OpenMP
+#: is thread-safe (a Dask worker may call the kernel from several threads) but not fork-safe (process pools
+#: must use 'spawn'; :func:`regen_suspension.sweeps.grid_sweep` refuses 'fork'). NUMBA_THREADING_LAYER overrides.
+THREADING_LAYER = numba.config.THREADING_LAYER if "NUMBA_THREADING_LAYER" in __import__("os").environ else "omp"
+numba.config.THREADING_LAYER = THREADING_LAYER
+
 DT_MAX_S = 1e-3
 STEPS_PER_PERIOD = 10  # input samples fall on the RK4 stages exactly; see the module docstring
 STABILITY_LIMIT = 0.5  # |lambda| dt allowed (RK4 is stable to 2.78; 0.5 keeps it accurate)
@@ -641,6 +647,15 @@ def run_cases(cases: list[Case], memory_mb: float = 100.0):
     finished run or the step at which the run diverged. ``records`` is a view
     into a buffer that the next batch reuses: copy it to keep it.
     """
+    for batch in run_batches(cases, memory_mb):
+        yield from batch
+
+
+def run_batches(cases: list[Case], memory_mb: float = 100.0):
+    """:func:`run_cases` a batch at a time: yields lists of ``(index, records, status)``.
+
+    The records of a batch stay valid until the next batch is asked for.
+    """
     bytes_per_rec = N_CH * 8
     sizes = [c.n_records for c in cases]
     cap = max(max(sizes, default=0), int(memory_mb * 1e6 / bytes_per_rec))
@@ -673,11 +688,13 @@ def run_cases(cases: list[Case], memory_mb: float = 100.0):
         order, bounds = balance(nst, numba.get_num_threads())
         _run_batch(params, dts, nst, road_off, xo_all, vo_all, sines, y0s, rec, strides, out_off, out, status,
                    order, bounds)
+        batch = []
         for q in range(len(chunk)):
             rows = out[out_off[q]:out_off[q + 1]]
             if status[q] >= 0:  # rows after the divergence were never written
                 rows[:] = np.nan
-            yield i + q, rows, int(status[q])
+            batch.append((i + q, rows, int(status[q])))
+        yield batch
         i = j
 
 
@@ -819,23 +836,32 @@ def run_many(cases: list[Case], metric_fn, errors: str = "record") -> pd.DataFra
     """
     if errors not in ("record", "raise"):
         raise ParameterError(f"errors = {errors!r}: must be 'record' or 'raise'")
+    from concurrent.futures import ThreadPoolExecutor
+
     rows = [None] * len(cases)
     failures = []
-    for idx, rec, status in run_cases(cases):
+
+    def one(item):
+        idx, rec, status = item
         c = cases[idx]
         base = {k: v for k, v in c.info.items() if not k.startswith("_")}
         if status >= 0:
             msg = divergence_message(c, status)
-            failures.append(msg)
-            rows[idx] = base | {"error": msg}
-            continue
+            return idx, base | {"error": msg}, msg
         try:
             m = metric_fn(Run(c, rec, copy=False))  # consumed before the buffer is reused
-            rows[idx] = base | dict(m) | {"error": ""}
+            return idx, base | dict(m) | {"error": ""}, None
         except Exception as exc:  # a metric that cannot be computed must not lose the sweep
             msg = f"case '{c.info['case']}': metrics failed: {exc}"
-            failures.append(msg)
-            rows[idx] = base | {"error": msg}
+            return idx, base | {"error": msg}, msg
+
+    # the metrics' compiled loops, FFTs and array arithmetic release the GIL: a batch's cases share the cores
+    with ThreadPoolExecutor(max(1, numba.get_num_threads())) as pool:
+        for batch in run_batches(cases):
+            for idx, row, msg in pool.map(one, batch):  # every case of the batch done before the buffer is reused
+                rows[idx] = row
+                if msg:
+                    failures.append(msg)
     df = pd.DataFrame(rows)
     if failures:
         warnings.warn(f"{len(failures)} of {len(cases)} cases failed: " + "; ".join(failures[:3]), RuntimeWarning,

@@ -8,6 +8,7 @@ parameters of each case are columns of its row.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -16,7 +17,7 @@ from .dampers import Damper, damper as damper_by_name, regenerative
 from .metrics import road_metrics, sine_metrics
 from .parameters import ParameterError, check_positive
 from .roads import Road, SineRoad
-from .simulation import prepare_case, run_many
+from .simulation import THREADING_LAYER, prepare_case, run_many
 
 SETTLE_S = 12.0  # sine: transient allowance before the measuring window (body mode decays ~1/(zeta w) < 1.5 s)
 
@@ -151,3 +152,308 @@ def curve(table: pd.DataFrame, road_name: str, damper_name: str) -> pd.DataFrame
     out = table[sel].copy()
     out.index = pd.Index(table.index.get_level_values("speed_kmh")[sel], name="speed_kmh")
     return out
+
+
+# ------------------------------------------------------------ grid sweeps
+
+#: the scenario inputs a grid point may set, with their defaults (None: the model's own default)
+POINT_DEFAULTS = {
+    "road": "city",  # "city" or "offroad" (the stand-in roads of regen_suspension.roads)
+    "speed_kmh": None,  # required
+    "road_factor": 1.0,
+    "stand_in": None,  # roads.DEFAULT_STAND_IN
+    "seed": None,  # the stand-in's own seed
+    "length_m": None,  # the stand-in's full length
+    "damper": "continuous_asymmetric",
+    "policy": "feasible",
+    "re_ohm": None,  # required by the fixed_re damper, ignored otherwise
+}
+ROADS = ("city", "offroad")
+
+
+def _model_fields() -> dict:
+    """{field name: parameter class name} of the vehicle, generator and circuit parameters a point may set."""
+    import dataclasses
+
+    from .parameters import CircuitParams, GeneratorParams, VehicleParams
+
+    return {f.name: cls.__name__ for cls in (VehicleParams, GeneratorParams, CircuitParams)
+            for f in dataclasses.fields(cls)}
+
+
+def grid_points(grid) -> list[dict]:
+    """The points of a grid: a dict of lists is their product (scalars are held fixed); a list of such
+    dicts is the union of their products, in order. Every key is checked (:func:`check_point`).
+    """
+    import itertools
+
+    grids = [grid] if isinstance(grid, dict) else list(grid)
+    if not grids or not all(isinstance(g, dict) for g in grids):
+        raise ParameterError(f"grid = {grid!r}: must be a dict of lists, or a list of such dicts")
+    points = []
+    for g in grids:
+        keys = list(g)
+        values = [v if isinstance(v, (list, tuple, np.ndarray, range)) else [v] for v in g.values()]
+        for k, v in zip(keys, values):
+            if len(v) == 0:
+                raise ParameterError(f"grid[{k!r}] = []: give at least one value")
+        for combo in itertools.product(*values):
+            points.append(check_point({k: (v.item() if isinstance(v, np.generic) else v) for k, v in zip(keys, combo)}))
+    return points
+
+
+def check_point(point: dict) -> dict:
+    """A grid point with every default filled in; a ParameterError names an unknown key."""
+    fields = _model_fields()
+    unknown = sorted(set(point) - set(POINT_DEFAULTS) - set(fields))
+    if unknown:
+        raise ParameterError(f"grid key(s) {unknown} unknown: a point may set {sorted(POINT_DEFAULTS)} "
+                             f"and the model parameters {sorted(fields)}")
+    if point.get("speed_kmh") is None:
+        raise ParameterError(f"speed_kmh missing in grid point {point}: every point needs a speed in km/h (> 0)")
+    if point.get("road", "city") not in ROADS:
+        raise ParameterError(f"road = {point['road']!r}: must be one of {ROADS}")
+    return POINT_DEFAULTS | point
+
+
+def point_case(point: dict, record_dt_s: float = 1e-3):
+    """The prepared :class:`~regen_suspension.simulation.Case` of one grid point (validated)."""
+    from .dampers import damper as damper_by_name
+    from .parameters import thesis_circuit, thesis_generator, thesis_vehicle
+    from .roads import DEFAULT_STAND_IN, city_road, offroad_road
+
+    pt = check_point(point)
+    stand_in = pt["stand_in"] or DEFAULT_STAND_IN
+    make = city_road if pt["road"] == "city" else (lambda f, n, s, si: offroad_road(n, s, si).scaled(f))
+    road = make(pt["road_factor"], pt["length_m"], pt["seed"], stand_in)
+    model = {"VehicleParams": {}, "GeneratorParams": {}, "CircuitParams": {}}
+    for k, cls in _model_fields().items():
+        if k in pt:
+            model[cls][k] = pt[k]
+    d = damper_by_name(pt["damper"], pt["policy"], pt["re_ohm"])
+    return prepare_case(road, d, pt["speed_kmh"], None, thesis_vehicle(**model["VehicleParams"]),
+                        thesis_generator(**model["GeneratorParams"]), thesis_circuit(**model["CircuitParams"]),
+                        record_dt_s=record_dt_s)
+
+
+def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1e-3, energy: bool = True,
+               numba_threads: int | None = None) -> list[dict]:
+    """Run grid points in this process on the batched integrator: one row (dict) per point.
+
+    A point that cannot be built or run keeps its row with the message in ``error``. This is the
+    task an executor runs on a chunk; ``numba_threads`` sets the compiled integrator's threads for
+    this call (1 in executor workers, where the executor provides the parallelism).
+    """
+    import numba
+
+    if numba_threads is not None:
+        numba.set_num_threads(max(1, min(int(numba_threads), numba.config.NUMBA_NUM_THREADS)))
+    rows: list = [None] * len(points)
+    cases, where = [], []
+    for i, pt in enumerate(points):
+        try:
+            cases.append(point_case(pt, record_dt_s))
+            where.append(i)
+        except Exception as exc:  # a bad point must not lose the chunk
+            rows[i] = dict(pt) | {"error": f"{type(exc).__name__}: {exc}"}
+    if cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # failures are in the rows' error column
+            df = run_many(cases, lambda run: road_metrics(run, settle_s, energy), "record")
+        keep = ["dt_s", "duration_s"] + [c for c in df.columns if c not in cases[0].info and c != "error"]
+        for i, rec in zip(where, df.to_dict("records")):
+            rows[i] = dict(points[i]) | {k: rec.get(k) for k in keep} | {"error": rec["error"] or ""}
+    return rows
+
+
+def _chunk_key(points: list[dict], options: dict) -> str:
+    import hashlib
+    import json
+
+    from .paths import source_key
+
+    text = json.dumps({"points": points, "options": options, "source": source_key()}, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def _write_atomic_pickle(obj, path) -> None:
+    import os
+    import pickle
+    import tempfile
+    from pathlib import Path
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            pickle.dump(obj, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _is_dask_executor(executor) -> bool:
+    return type(executor).__module__.startswith("distributed")
+
+
+def _check_executor(executor) -> None:
+    """Refuse a process pool that forks after the compiled integrator's OpenMP threads started."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    if isinstance(executor, ProcessPoolExecutor):
+        ctx = getattr(executor, "_mp_context", None)
+        method = ctx.get_start_method() if ctx is not None else "fork"
+        if method == "fork" and THREADING_LAYER in ("omp", "threadsafe"):
+            raise ParameterError(
+                "executor = ProcessPoolExecutor with the 'fork' start method: GNU OpenMP (numba's threading "
+                "layer here) is not fork-safe, and a forked worker can hang; use "
+                "ProcessPoolExecutor(mp_context=multiprocessing.get_context('spawn'))")
+
+
+def grid_sweep(grid, *, executor=None, chunk_size: int | None = None, checkpoint=None, progress: bool = True,
+               settle_s: float = 2.0, record_dt_s: float = 1e-3, energy: bool = True) -> pd.DataFrame:
+    """Random-road metrics over a grid of scenario inputs: one DataFrame row per point.
+
+    Parameters
+    ----------
+    grid : dict or list of dict
+        ``{input: list of values}`` (their product; a scalar is held fixed), or a list of such dicts
+        (the union of their products). Inputs: :data:`POINT_DEFAULTS` (road, speed, road factor,
+        stand-in, seed, length, damper, policy, fixed Re) and any field of
+        :class:`~regen_suspension.parameters.VehicleParams`, ``GeneratorParams`` (``flux_density_t``
+        is B) and ``CircuitParams``.
+    executor : concurrent.futures.Executor, optional
+        Default: in this process, on the batched compiled integrator. Otherwise chunks of points are
+        submitted to it: a ``ProcessPoolExecutor`` (with the 'spawn' start method), or a Dask
+        cluster's (:func:`dask_executor`). Results are bit-identical whatever runs them.
+    chunk_size : int, optional
+        Points per task (and per checkpoint file). Default 32: about a second of work, far above a
+        task's overhead on any executor.
+    checkpoint : path, optional
+        Folder in which every finished chunk is stored (atomically); a rerun of the same grid and
+        options loads them instead of running them again.
+    progress : bool
+        A progress bar (tqdm) over points, with ETA.
+
+    Returns
+    -------
+    DataFrame, one row per point in grid order: the point's inputs (defaults filled in), the columns
+    of :func:`~regen_suspension.metrics.road_metrics`, ``dt_s``, ``duration_s`` and ``error``
+    (empty when the point ran). A point that fails keeps its row; a chunk whose task fails (a lost
+    worker) records the error in each of its rows, and the others go on.
+    """
+    from pathlib import Path
+
+    from tqdm.auto import tqdm
+
+    points = grid_points(grid)
+    size = 32 if chunk_size is None else int(chunk_size)
+    if size < 1:
+        raise ParameterError(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
+    check_positive("settle_s", settle_s, "settling time, s", allow_zero=True)
+    check_positive("record_dt_s", record_dt_s, "recording interval, s")
+    options = {"settle_s": float(settle_s), "record_dt_s": float(record_dt_s), "energy": bool(energy)}
+    chunks = [points[i:i + size] for i in range(0, len(points), size)]
+    folder = None if checkpoint is None else Path(checkpoint)
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    results: list = [None] * len(chunks)
+    files = [None if folder is None else folder / f"chunk-{_chunk_key(c, options)}.pkl" for c in chunks]
+    todo = []
+    for i, f in enumerate(files):
+        if f is not None and f.is_file():
+            results[i] = pd.read_pickle(f)
+        else:
+            todo.append(i)
+    bar = tqdm(total=len(points), initial=sum(len(chunks[i]) for i in range(len(chunks)) if results[i] is not None),
+               unit="pt", desc="grid sweep", disable=not progress)
+
+    def done(i, rows):
+        results[i] = rows
+        if files[i] is not None:
+            _write_atomic_pickle(rows, files[i])
+        bar.update(len(chunks[i]))
+
+    try:
+        if executor is None:
+            for i in todo:
+                done(i, run_points(chunks[i], **options))
+        else:
+            _check_executor(executor)
+            extra = {"pure": False} if _is_dask_executor(executor) else {}  # random inputs: never deduplicate
+            from concurrent.futures import as_completed
+
+            futures = {executor.submit(run_points, chunks[i], **options, numba_threads=1, **extra): i for i in todo}
+            try:
+                for fut in as_completed(futures):
+                    i = futures[fut]
+                    try:
+                        rows = fut.result()
+                    except Exception as exc:  # the task itself failed (a lost worker): keep the others
+                        rows = [dict(pt) | {"error": f"task failed: {type(exc).__name__}: {exc}"} for pt in chunks[i]]
+                        results[i] = rows  # not checkpointed: a rerun tries again
+                        bar.update(len(chunks[i]))
+                        continue
+                    done(i, rows)
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    finally:
+        bar.close()
+    return pd.DataFrame([row for rows in results for row in rows])
+
+
+# ------------------------------------------------------- notebook headline numbers
+
+#: the road metrics a chapter notebook writes to its ``metrics_path`` for each road
+HEADLINE_KEYS = ("rms_acc_mps2", "wk_rms_acc_mps2", "dlc", "liftoff_fraction", "mean_pog_w", "rms_pog_w",
+                 "mean_pob_w", "rms_pob_w", "efficiency_rms", "efficiency_mean", "energy_wh_per_km")
+#: compared with the conventional damper (relative difference) in the headline numbers
+HEADLINE_RIDE = ("rms_acc_mps2", "wk_rms_acc_mps2", "dlc")
+
+
+def headline_metrics(roads: dict, damper, speed_kmh: float, *, generator=None) -> dict:
+    """A flat dict of headline numbers: ``damper`` at ``speed_kmh`` on each road of ``{tag: road}``.
+
+    Keys ``<tag>_<metric>`` for every :data:`HEADLINE_KEYS` metric (None where the damper has no
+    such number, as the conventional damper has no generator power), and
+    ``<tag>_<metric>_rel_conventional`` = damper / conventional - 1 for the ride metrics of
+    :data:`HEADLINE_RIDE`. The runs are the cases :func:`speed_sweep` runs, so the numbers equal the
+    notebooks' speed sweeps at the same speed to the last bit.
+    """
+    d = _as_damper(damper)
+    ref = _as_damper("conventional")
+    table = speed_sweep([speed_kmh], list(roads.values()), [d] if d.name == "conventional" else [d, ref],
+                        generator=generator)
+    out = {"speed_kmh": float(speed_kmh), "damper": damper_label(d)}
+    for tag, road in roads.items():
+        row = curve(table, road.name, damper_label(d)).iloc[0]
+        base = curve(table, road.name, damper_label(ref)).iloc[0]
+        if row.get("error"):
+            out[f"{tag}_error"] = row["error"]
+        for k in HEADLINE_KEYS:
+            v = row.get(k)
+            out[f"{tag}_{k}"] = None if v is None or v != v else float(v)
+        for k in HEADLINE_RIDE:
+            out[f"{tag}_{k}_rel_conventional"] = float(row[k] / base[k] - 1.0)
+    return out
+
+
+def dask_executor(client, cache_root=None):
+    """A ``concurrent.futures`` executor on a Dask cluster, with its workers prepared for sweeps.
+
+    Registers :class:`regen_suspension._dask.NumbaWorkerSetup` on every worker (a numba cache folder
+    per worker under ``cache_root``, default ``runs/.cache/numba-dask``; the pinned threading layer;
+    one compile per worker) and returns ``client.get_executor(pure=False)``: tasks with random
+    inputs must never be taken for one another. Pass the result to :func:`grid_sweep`.
+    """
+    from ._dask import NumbaWorkerSetup
+    from .paths import cache_dir
+
+    root = cache_root or (cache_dir() / "numba-dask")
+    client.register_plugin(NumbaWorkerSetup(str(root)))
+    return client.get_executor(pure=False)

@@ -21,6 +21,7 @@ import pandas as pd
 from . import dampers as D
 from .metrics import road_psds
 from .parameters import generator_report, natural_frequencies_hz, thesis_circuit, thesis_generator, thesis_vehicle
+from .paths import source_key
 from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, data_dir, ensemble_seeds,
                     offroad_road)
 from .simulation import simulate
@@ -184,16 +185,7 @@ def feasibility_claims(sp: pd.DataFrame, city_name: str, offroad_name: str, gene
     return pd.DataFrame(rows)
 
 
-def _source_key() -> str:
-    """Hash of everything the studies depend on: the package's source and the data files."""
-    import hashlib
-    from pathlib import Path
-
-    h = hashlib.sha256()
-    for f in sorted(Path(__file__).parent.glob("*.py")) + sorted(p for p in data_dir().iterdir() if p.is_file()):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
+_source_key = source_key  # the studies' cache key (regen_suspension.paths.source_key)
 
 
 def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:

@@ -1,0 +1,73 @@
+"""Dask workers for :func:`regen_suspension.sweeps.grid_sweep` (imported only when Dask is used)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+
+class NumbaWorkerSetup(WorkerPlugin):
+    """Prepare each worker once, before its first task.
+
+    * ``NUMBA_CACHE_DIR``: a cache folder per worker (``<root>/worker-<name>``), so workers never
+      write the same cache files at once, and a restarted worker loads what it compiled before;
+    * ``NUMBA_THREADING_LAYER``: the package's pin (GNU OpenMP, thread-safe);
+    * imports the package and runs one short case, so that each worker compiles (or loads) the
+      integrator and the metrics once, not in every task. Each task then runs its chunk on one
+      numba thread: the cluster provides the parallelism.
+    """
+
+    name = "regen-suspension-numba"
+    idempotent = True
+
+    def __init__(self, cache_root: str):
+        self.cache_root = str(cache_root)
+
+    def setup(self, worker):
+        label = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(worker.name))
+        folder = Path(self.cache_root) / f"worker-{label}"
+        folder.mkdir(parents=True, exist_ok=True)
+        os.environ["NUMBA_CACHE_DIR"] = str(folder)
+        os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
+        use_cache_dir(folder)
+        from .sweeps import run_points
+
+        run_points([{"speed_kmh": 50.0, "length_m": 100.0}], numba_threads=1)  # compile or load, once
+
+
+def use_cache_dir(folder) -> int:
+    """Point numba's cache of every compiled function of the package at ``folder``; returns how many.
+
+    Unpickling this plugin on a worker imports the package, and with it numba, before ``setup``
+    runs: the functions were decorated with the default cache location, so each one's cache is
+    re-created here (numba reads ``config.CACHE_DIR`` when a cache is enabled).
+    """
+    import sys
+
+    import numba
+    from numba.core.dispatcher import Dispatcher
+
+    numba.config.CACHE_DIR = str(folder)
+    seen, n = set(), 0
+    for name, module in list(sys.modules.items()):
+        if not name.startswith("regen_suspension") or module is None:
+            continue
+        for obj in list(vars(module).values()) + list(getattr(module, "JIT", {}).values()):
+            if isinstance(obj, Dispatcher) and id(obj) not in seen and obj._cache.__class__.__name__ != "NullCache":
+                seen.add(id(obj))
+                obj.enable_caching()
+                n += 1
+    return n
+
+
+def worker_state() -> dict:
+    """What a worker has: its cache folder, numba's threading layer and the integrator's compiled signatures."""
+    import numba
+
+    from . import simulation
+
+    cache = simulation._run_batch._cache
+    return {"cache_dir": numba.config.CACHE_DIR, "cache_path": getattr(cache, "_cache_path", ""),
+            "threading_layer": numba.config.THREADING_LAYER, "signatures": len(simulation._run_batch.signatures),
+            "pid": os.getpid()}
