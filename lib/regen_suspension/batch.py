@@ -36,7 +36,8 @@ from pathlib import Path
 from .paths import notebook_dir
 
 NOTEBOOK_DIR = notebook_dir()
-CHAPTERS = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary")
+CHAPTERS = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary",
+            "06_design_space")
 CHECK_MARK = "# NBVAL_CHECK_OUTPUT"
 
 
@@ -91,6 +92,7 @@ def _check_formats(v):
 def _range_checks() -> dict:
     """{parameter: check} - each builds the package's own objects, so the limits are the model's."""
     from .dampers import damper as damper_by_name
+    from .design import design_grid
     from .dampers import fixed_re
     from .parameters import thesis_generator
     from .roads import city_road
@@ -104,6 +106,7 @@ def _range_checks() -> dict:
         "stand_in": lambda v: city_road(stand_in=v),
         "damper": lambda v: damper_by_name(v, re_ohm=0.0),  # the name; fixed_re takes the notebook's re_ohm
         "figure_formats": _check_formats,
+        "grid_size": lambda v: design_grid(v),
     }
 
 
