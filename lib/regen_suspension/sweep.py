@@ -137,7 +137,10 @@ def load_spec(path) -> Spec:
         reserved = sorted(set(c) & set(RUNNER_PARAMETERS))
         if reserved:
             raise SpecError(f"spec {path.name}: {reserved} set by the runner (each case's own folder); remove them")
-        checked.append(validate(notebook, c))  # names, types and ranges, before any kernel starts
+        try:
+            checked.append(validate(notebook, c))  # names, types and ranges, before any kernel starts
+        except (ParameterNameError, ParameterError) as exc:
+            raise type(exc)(f"spec {path.name}, case {len(checked) + 1} of {len(cases)} {c}: {exc}") from None
     if cells == "headline":
         _trimmed(notebook)  # the notebook must have a cell tagged "metrics"
     return Spec(path, notebook, _resolve(repo_root(), raw["output"]).resolve(), checked, workers, cells,

@@ -260,7 +260,8 @@ def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # failures are in the rows' error column
             df = run_many(cases, lambda run: road_metrics(run, settle_s, energy), "record")
-        keep = ["dt_s", "duration_s"] + [c for c in df.columns if c not in cases[0].info and c != "error"]
+        info = set().union(*(c.info for c in cases))
+        keep = ["dt_s", "duration_s"] + [c for c in df.columns if c not in info and c != "error"]
         for i, rec in zip(where, df.to_dict("records")):
             rows[i] = dict(points[i]) | {k: rec.get(k) for k in keep} | {"error": rec["error"] or ""}
     return rows
@@ -404,7 +405,14 @@ def grid_sweep(grid, *, executor=None, chunk_size: int | None = None, checkpoint
                 raise
     finally:
         bar.close()
-    return pd.DataFrame([row for rows in results for row in rows])
+    return _frame([row for rows in results for row in rows])
+
+
+def _frame(rows: list[dict]) -> pd.DataFrame:
+    """Rows in one column order whatever the chunks: the point's inputs, then the metrics by name, then error."""
+    inputs = list(dict.fromkeys(k for r in rows for k in r if k in POINT_DEFAULTS or k in _model_fields()))
+    rest = sorted({k for r in rows for k in r} - set(inputs) - {"error"})
+    return pd.DataFrame(rows, columns=inputs + rest + ["error"])
 
 
 # ------------------------------------------------------- notebook headline numbers

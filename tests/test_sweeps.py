@@ -1,0 +1,123 @@
+"""Library grid sweeps: grids, failures, checkpoints, and the same numbers on every executor."""
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import regen_suspension as rs
+from regen_suspension import design, sweeps
+from regen_suspension.parameters import ParameterError
+
+SMALL = {"speed_kmh": [40.0, 60.0], "damper": "fixed_re", "re_ohm": [0.0, 50.0, 300.0], "length_m": 300.0}
+MIXED = [SMALL, {"speed_kmh": 50.0, "damper": ["conventional", "continuous_symmetric"], "road": ["city", "offroad"],
+                 "length_m": 300.0, "flux_density_t": [1.0, 1.37]}]
+
+
+def test_grid_points_product_and_union():
+    pts = sweeps.grid_points(MIXED)
+    assert len(pts) == 2 * 3 + 2 * 2 * 2
+    assert pts[0]["speed_kmh"] == 40.0 and pts[0]["re_ohm"] == 0.0 and pts[0]["road"] == "city"
+    assert pts[-1] == sweeps.check_point({"speed_kmh": 50.0, "damper": "continuous_symmetric", "road": "offroad",
+                                          "length_m": 300.0, "flux_density_t": 1.37})
+
+
+@pytest.mark.parametrize("grid, words", [
+    ({"speed_kph": [40.0]}, ["speed_kph", "speed_kmh", "flux_density_t"]),
+    ({"damper": "fixed_re", "re_ohm": [1.0]}, ["speed_kmh missing"]),
+    ({"speed_kmh": 40.0, "road": "gravel"}, ["road = 'gravel'", "city", "offroad"]),
+    ({"speed_kmh": []}, ["speed_kmh", "at least one"]),
+])
+def test_bad_grid_names_what_is_wrong(grid, words):
+    with pytest.raises(ParameterError) as exc:
+        sweeps.grid_points(grid)
+    for w in words:
+        assert w in str(exc.value)
+
+
+def test_grid_sweep_equals_speed_sweep():
+    df = sweeps.grid_sweep(SMALL, progress=False)
+    ref = rs.speed_sweep([40.0, 60.0], rs.city_road(length_m=300.0), [rs.fixed_re(r) for r in (0.0, 50.0, 300.0)])
+    for _, row in df.iterrows():
+        r = sweeps.curve(ref, rs.city_road(length_m=300.0).name, f"fixed_re {row['re_ohm']:g} ohm").loc[row["speed_kmh"]]
+        for k in ("rms_acc_mps2", "dlc", "mean_pob_w", "efficiency_mean"):
+            assert row[k] == r[k], k  # the same case through the same code: identical to the last bit
+
+
+def test_a_bad_point_keeps_its_row_and_the_others_run():
+    df = sweeps.grid_sweep({"speed_kmh": 40.0, "damper": "fixed_re", "re_ohm": [50.0, -5.0], "length_m": 300.0},
+                           progress=False)
+    assert df.loc[0, "error"] == "" and df.loc[0, "rms_acc_mps2"] > 0
+    assert "re_ohm" in df.loc[1, "error"] and "-5" in df.loc[1, "error"] and np.isnan(df.loc[1, "rms_acc_mps2"])
+
+
+def test_checkpoint_skips_finished_chunks(tmp_path, monkeypatch):
+    first = sweeps.grid_sweep(SMALL, checkpoint=tmp_path, chunk_size=2, progress=False)
+    files = sorted(tmp_path.glob("chunk-*.pkl"))
+    assert len(files) == 3
+    files[1].unlink()  # as if the sweep had been interrupted before that chunk finished
+    calls = []
+    real = sweeps.run_points
+    monkeypatch.setattr(sweeps, "run_points", lambda pts, **kw: calls.append(len(pts)) or real(pts, **kw))
+    again = sweeps.grid_sweep(SMALL, checkpoint=tmp_path, chunk_size=2, progress=False)
+    assert calls == [2], "only the missing chunk ran"
+    pd.testing.assert_frame_equal(first, again, check_exact=True)
+    assert not list(tmp_path.glob("*.tmp")), "no temporary file left behind"
+
+
+def test_a_forked_process_pool_is_refused():
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+        with pytest.raises(ParameterError, match="spawn"):
+            sweeps.grid_sweep(SMALL, executor=pool, progress=False)
+
+
+def test_process_pool_gives_identical_results():
+    serial = sweeps.grid_sweep(MIXED, progress=False)
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        pooled = sweeps.grid_sweep(MIXED, executor=pool, chunk_size=3, progress=False)
+    pd.testing.assert_frame_equal(serial, pooled, check_exact=True)
+
+
+def test_dask_local_cluster_gives_identical_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    from regen_suspension._dask import worker_state
+
+    serial = sweeps.grid_sweep(MIXED, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            distributed.Client(cl) as client:
+        ex = sweeps.dask_executor(client, tmp_path / "numba")
+        dask = sweeps.grid_sweep(MIXED, executor=ex, chunk_size=2, progress=False)  # 7 chunks on 2 workers
+        states = list(client.run(worker_state).values())
+    pd.testing.assert_frame_equal(serial, dask, check_exact=True)
+    assert len({s["cache_dir"] for s in states}) == 2, "a numba cache folder per worker"
+    assert all(s["cache_dir"].startswith(str(tmp_path)) for s in states)
+    assert all(s["signatures"] == 1 for s in states), "the integrator compiled once per worker, not per task"
+    assert all(s["threading_layer"] == "omp" for s in states)
+
+
+def test_headline_metrics_are_the_speed_sweep_numbers():
+    city, off = rs.city_road(length_m=300.0), rs.offroad_road(length_m=300.0)
+    h = sweeps.headline_metrics({"city": city, "offroad": off}, "continuous_symmetric", 50.0)
+    sp = rs.speed_sweep([50.0], [city, off], ["continuous_symmetric", "conventional"])
+    row = sweeps.curve(sp, off.name, "continuous_symmetric").loc[50.0]
+    base = sweeps.curve(sp, off.name, "conventional").loc[50.0]
+    assert h["offroad_efficiency_rms"] == row["efficiency_rms"] and h["offroad_dlc"] == row["dlc"]
+    assert h["offroad_dlc_rel_conventional"] == row["dlc"] / base["dlc"] - 1.0
+
+
+def test_pareto_front():
+    e = np.array([0.0, 1.0, 2.0, 2.0, 1.5, np.nan])
+    c = np.array([0.0, -1.0, 0.5, 1.0, -1.0, -5.0])
+    # (1.0, -1.0) is beaten by (1.5, -1.0); (2.0, 1.0) by (2.0, 0.5); (0, 0) by (1.5, -1); NaN never on the front
+    assert design.pareto_front(e, c).tolist() == [False, False, True, False, True, False]
+
+
+def test_design_grid_sizes():
+    small = sweeps.grid_points(design.design_grid("small"))
+    full = sweeps.grid_points(design.design_grid("full"))
+    assert len(small) == 368
+    assert sum(p["damper"] == "fixed_re" for p in full) >= 2000
+    assert {p["flux_density_t"] for p in full if p["damper"] == "fixed_re"} >= {0.6, 1.8}
+    with pytest.raises(ParameterError, match="grid_size = 'huge'"):
+        design.design_grid("huge")
