@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: run test bench lab strip venv clean
+.PHONY: run test bench lab strip venv clean sweep
 
 $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,6 +18,11 @@ venv: $(STAMP)
 
 run: $(STAMP)
 	$(BIN)/python -m regen_suspension.batch --out $(OUT)
+
+# a papermill sweep of a chapter notebook: make sweep SPEC=notebooks/sweeps/ch4_efficiency.yaml [WORKERS=2]
+sweep: $(STAMP)
+	@test -n "$(SPEC)" || { echo "usage: make sweep SPEC=notebooks/sweeps/<spec>.yaml [WORKERS=N]" >&2; exit 2; }
+	$(BIN)/python -m regen_suspension.sweep $(SPEC) $(if $(WORKERS),--workers $(WORKERS),)
 
 strip: $(STAMP)
 	$(BIN)/python -m regen_suspension.batch --strip

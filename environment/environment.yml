@@ -18,3 +18,6 @@ dependencies:
   - papermill=2.7.0
   - nbval=0.11.0
   - pytest=9.2.0
+  - pyyaml=6.0.4
+  - dask=2026.11.0
+  - distributed=2026.11.0

@@ -22,11 +22,14 @@ from regen_suspension import batch
 # a value for every parameter that differs from the default and stays in range
 VARIANTS = {"speed_kmh": 70.0, "re_ohm": 120.0, "flux_density_t": 1.1, "road_factor": 2.0, "seed": 7,
             "stand_in": "single_slope",
-            "figure_formats": "png,svg", "damper": "continuous_symmetric", "metrics_path": "__METRICS__"}
+            "figure_formats": "png,svg", "damper": "continuous_symmetric", "metrics_path": "__METRICS__",
+            "grid_size": "full"}
 TABLES = {"02_regenerative_damper": {"generator_report.csv", "inductance_study.csv", "inductance_road_effect.csv"},
           "03_ride_and_tire_loads": {"ride_speed_sweep.csv", "ride_at_speed.csv", "sine_sweep_conventional.csv"},
           "04_energy_regeneration": {"energy_speed_sweep.csv", "policy_comparison.csv", "fixed_re_harvest.csv"},
-          "05_feasibility_summary": {"thesis_comparison.csv", "feasibility_claims.csv"}}
+          "05_feasibility_summary": {"thesis_comparison.csv", "feasibility_claims.csv"},
+          "06_design_space": {"design_space_small.csv", "design_space_summary_small.csv",
+                              "design_space_seed_ensemble.csv"}}
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +100,7 @@ def _effect(args):
 def test_every_parameter_changes_an_output_of_its_notebook(made, tmp_path):
     jobs = {}
     # the notebooks whose parameters act late go first, so the pool's last job is a short one
-    for name in sorted(batch.CHAPTERS, key=("03_ride_and_tire_loads", "05_feasibility_summary",
+    for name in sorted(batch.CHAPTERS, key=("03_ride_and_tire_loads", "06_design_space", "05_feasibility_summary",
                                             "04_energy_regeneration", "02_regenerative_damper").index):
         nb = batch.NOTEBOOK_DIR / f"{name}.ipynb"
         params = set(batch.notebook_parameters(nb)) - {"out_dir"}  # out_dir: the tests above

@@ -46,6 +46,18 @@ bad_parameter_exit_s
 guard_refusal_s, guard_refusal_peak_mb
     ``simulate(SineRoad(0.01, 1e6))``, refused by the input-frequency limit:
     time of the call and the peak Python-traced allocation.
+library_sweep_points_per_s
+    :func:`regen_suspension.sweeps.grid_sweep` in-process: 64 points of the city road, 1000 m each,
+    40 and 60 km/h x fixed Re 0-600 ohm (32 values), metrics only; points / median time.
+    ``library_sweep_integrate_s`` is the integration alone of the same 64 cases (the rest is the
+    metrics and the case set-up).
+dask_vs_serial_ratio
+    The same sweep on a ``dask.distributed.LocalCluster`` of 2 worker processes x 1 thread
+    (:func:`regen_suspension.sweeps.dask_executor`, chunks of 16, workers warm) over the in-process time.
+papermill_overhead_s_per_case
+    ``python -m regen_suspension.sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
+    8 speeds) with 4 workers: the mean per case of its wall time minus the notebook's own compute
+    (the sum of its cells' run times): process and kernel start-up, parameter injection, writing.
 warmup_s
     Import plus first calls with an empty compilation cache, in a fresh
     process.
@@ -74,6 +86,9 @@ TARGETS = {
     "road_case_s": ("<=", 0.05),
     "speed_sweep_s": ("<=", 5.0),
     "warmup_s": ("<=", 15.0),
+    "library_sweep_points_per_s": (">=", 100.0),
+    "dask_vs_serial_ratio": ("<=", 1.3),
+    "papermill_overhead_s_per_case": ("<=", 3.0),
     "widget_update_s": ("<=", 0.3),
     "panel_update_max_s": ("<=", 0.3),
     "bad_parameter_exit_s": ("<=", 2.0),
@@ -186,6 +201,57 @@ def _panel_moves() -> list[dict]:
     return moves
 
 
+LIBRARY_GRID = {"speed_kmh": [40.0, 60.0], "damper": "fixed_re", "re_ohm": list(np.linspace(0.0, 600.0, 32)),
+                "length_m": 1000.0}
+
+
+def _sweep_keys() -> dict:
+    """library_sweep_points_per_s, library_sweep_integrate_s, dask_vs_serial_ratio, papermill_overhead_s_per_case."""
+    from . import sweeps
+    from .simulation import run_batches
+
+    out = {}
+    n = len(sweeps.grid_points(LIBRARY_GRID))
+    sweeps.grid_sweep(LIBRARY_GRID, progress=False)
+    serial = _median_time(lambda: sweeps.grid_sweep(LIBRARY_GRID, progress=False))
+    out["library_sweep_points_per_s"] = n / serial
+    cases = [sweeps.point_case(p) for p in sweeps.grid_points(LIBRARY_GRID)]
+    out["library_sweep_integrate_s"] = _median_time(lambda: [None for _ in run_batches(cases)])
+    out["library_sweep_s"] = serial
+
+    from distributed import Client, LocalCluster
+
+    with tempfile.TemporaryDirectory() as d, \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            Client(cl) as client:
+        ex = sweeps.dask_executor(client, Path(d) / "numba")
+        sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16, progress=False)  # warm the workers
+        out["dask_sweep_s"] = _median_time(lambda: sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16,
+                                                                     progress=False))
+    out["dask_vs_serial_ratio"] = out["dask_sweep_s"] / serial
+
+    import pandas as pd
+
+    with tempfile.TemporaryDirectory() as d:
+        spec = Path(d) / "bench.yaml"
+        spec.write_text("notebook: 04_energy_regeneration\n"
+                        f"output: {d}/out\n"
+                        "cells: headline\n"
+                        "parameters:\n"
+                        "  speed_kmh: [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]\n")
+        t = time.perf_counter()
+        res = subprocess.run([sys.executable, "-m", "regen_suspension.sweep", str(spec), "--workers", "4",
+                              "--no-progress"], capture_output=True, text=True)
+        wall = time.perf_counter() - t
+        if res.returncode != 0:
+            raise RuntimeError(f"benchmark sweep failed: {res.stderr[-2000:]}")
+        table = pd.read_csv(Path(d) / "out" / "results.csv")
+    out["papermill_sweep_wall_s"] = wall
+    out["papermill_compute_s_per_case"] = float(table["compute_s"].mean())
+    out["papermill_overhead_s_per_case"] = float((table["duration_s"] - table["compute_s"]).mean())
+    return out
+
+
 def run_benchmark() -> dict:
     import regen_suspension as rs
     from . import dampers as D
@@ -243,6 +309,8 @@ def run_benchmark() -> dict:
     out["speed_sweep_s"] = _median_time(lambda: rs.speed_sweep(speeds, roads, names))
     out["speed_sweep_road_length_m"] = roads[0].length_m
 
+    out.update(_sweep_keys())
+
     from .widgets import EnergyPanel
 
     panel = EnergyPanel(damper="fixed_re")
@@ -293,7 +361,9 @@ def main(argv=None) -> int:
     print(f"{'key':24s} {'value':>12s}  target   met")
     for k in ("sine_sweep_s", "baseline_s_per_case", "speedup_vs_solve_ivp", "max_rel_err", "road_case_s",
               "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
-              "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb"):
+              "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb", "library_sweep_points_per_s",
+              "library_sweep_integrate_s", "dask_vs_serial_ratio", "papermill_overhead_s_per_case",
+              "papermill_compute_s_per_case"):
         tgt = res["targets"].get(k, "measured")
         met = res["met"].get(k, "")
         print(f"{k:24s} {res[k]:12.4g}  {tgt:8s} {met}")
