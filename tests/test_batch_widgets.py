@@ -14,7 +14,8 @@ from regen_suspension import widgets as RW
 NB = Path(__file__).resolve().parents[1] / "notebooks"
 EXPECTED = {"speed_kmh", "re_ohm", "flux_density_t", "road_factor", "seed", "stand_in", "out_dir", "figure_formats",
             "metrics_path"}
-EXTRA = {"04_energy_regeneration": {"damper"}}  # the damper of its headline numbers
+EXTRA = {"04_energy_regeneration": {"damper"},  # the damper of its headline numbers
+         "06_design_space": {"grid_size"}}
 
 
 @pytest.mark.parametrize("name", batch.CHAPTERS)

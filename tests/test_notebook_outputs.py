@@ -24,6 +24,7 @@ VARIANTS = {"speed_kmh": 70.0, "re_ohm": 120.0, "flux_density_t": 1.1, "road_fac
             "stand_in": "single_slope",
             "figure_formats": "png,svg", "damper": "continuous_symmetric", "metrics_path": "__METRICS__",
             "grid_size": "full"}
+COMPARED = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary")
 TABLES = {"02_regenerative_damper": {"generator_report.csv", "inductance_study.csv", "inductance_road_effect.csv"},
           "03_ride_and_tire_loads": {"ride_speed_sweep.csv", "ride_at_speed.csv", "sine_sweep_conventional.csv"},
           "04_energy_regeneration": {"energy_speed_sweep.csv", "policy_comparison.csv", "fixed_re_harvest.csv"},
@@ -56,7 +57,11 @@ def test_html_shows_every_figure_and_a_snapshot_of_every_panel(made, name):
     assert html.count("<img") == len(pngs) + panel_images, "one inline image per saved figure, the panels' snapshots"
     assert "Error displaying widget" not in html and "Traceback" not in html
     # the comparison table says where it stands: at the thesis's parameters, whatever the notebook's
-    assert "always at the thesis's own parameters" in html.replace("&#x27;", "'").replace("&#39;", "'")
+    text = html.replace("&#x27;", "'").replace("&#39;", "'")
+    if name in COMPARED:
+        assert "always at the thesis's own parameters" in text
+    else:  # beyond the thesis: no comparison table, so none without its caption
+        assert "thesis_value" not in text
 
 
 @pytest.mark.parametrize("name", batch.CHAPTERS)

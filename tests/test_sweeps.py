@@ -121,3 +121,30 @@ def test_design_grid_sizes():
     assert {p["flux_density_t"] for p in full if p["damper"] == "fixed_re"} >= {0.6, 1.8}
     with pytest.raises(ParameterError, match="grid_size = 'huge'"):
         design.design_grid("huge")
+
+
+def test_killed_library_sweep_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    grid = {"speed_kmh": [30.0, 40.0, 50.0, 60.0], "damper": "fixed_re", "re_ohm": [20.0, 80.0], "length_m": 400.0}
+    code = ("import regen_suspension as rs\n"
+            f"rs.sweeps.grid_sweep({grid!r}, checkpoint={str(tmp_path)!r}, chunk_size=1, progress=False)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(tmp_path.glob("chunk-*.pkl"))) < 2 and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    kept = len(list(tmp_path.glob("chunk-*.pkl")))
+    assert 2 <= kept < 8, "killed in the middle of the sweep"
+    calls = []
+    real = sweeps.run_points
+    monkeypatch.setattr(sweeps, "run_points", lambda pts, **kw: calls.append(len(pts)) or real(pts, **kw))
+    resumed = sweeps.grid_sweep(grid, checkpoint=tmp_path, chunk_size=1, progress=False)
+    assert len(calls) == 8 - kept, "only the chunks the killed run had not finished"
+    monkeypatch.setattr(sweeps, "run_points", real)
+    pd.testing.assert_frame_equal(resumed, sweeps.grid_sweep(grid, progress=False), check_exact=True)

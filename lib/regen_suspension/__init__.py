@@ -14,6 +14,7 @@ Public API::
     run.metrics()     # RMS, Wk, DLC, power split, efficiency, energy per km
     rs.sine_sweep(freqs_hz, amplitude_m=0.01, damper=rs.conventional())
     rs.speed_sweep([10, 20, 30], [rs.city_road(), rs.offroad_road()], ["conventional", "continuous_symmetric"])
+    rs.grid_sweep({"speed_kmh": [40, 60], "damper": "fixed_re", "re_ohm": [0, 100]})   # any executor, resumable
     rs.make_rhs(p, xo, vo)   # plain f(t, y) for scipy.integrate.solve_ivp
 """
 from . import paths
@@ -27,7 +28,8 @@ from .parameters import (CircuitParams, GeneratorParams, ParameterError, Vehicle
 from .roads import (ISO8608_GD_N0_M3, MeasuredRoad, ProfileError, RandomRoad, SineRoad, city_road, iso8608_road,
                     offroad_road, read_profile_csv)
 from .simulation import CHANNELS, Run, SimulationError, simulate
-from .sweeps import sine_sweep, speed_sweep
+from . import sweeps
+from .sweeps import grid_sweep, sine_sweep, speed_sweep
 
 #: {column: description with unit} of :attr:`Run.df`
 CHANNEL_DOCS = dict(CHANNELS) | {
@@ -46,7 +48,7 @@ CHANNEL_DOCS = dict(CHANNELS) | {
 }
 
 __all__ = [
-    "simulate", "Run", "SimulationError", "sine_sweep", "speed_sweep", "make_rhs", "pack_params",
+    "simulate", "Run", "SimulationError", "sine_sweep", "speed_sweep", "grid_sweep", "sweeps", "make_rhs", "pack_params",
     "linear_frequency_response", "natural_frequencies_hz", "generator_report",
     "VehicleParams", "GeneratorParams", "CircuitParams", "ParameterError",
     "thesis_vehicle", "thesis_generator", "thesis_circuit",
