@@ -165,8 +165,8 @@ POINT_DEFAULTS = {
     "seed": None,  # the stand-in's own seed
     "length_m": None,  # the stand-in's full length
     "damper": "continuous_asymmetric",
-    "policy": "feasible",
-    "re_ohm": None,  # required by the fixed_re damper, ignored otherwise
+    "policy": "feasible",  # of the target-law dampers (None in the rows of the others)
+    "re_ohm": None,  # required by the fixed_re damper (None in the rows of the others)
 }
 ROADS = ("city", "offroad")
 
@@ -213,7 +213,12 @@ def check_point(point: dict) -> dict:
         raise ParameterError(f"speed_kmh missing in grid point {point}: every point needs a speed in km/h (> 0)")
     if point.get("road", "city") not in ROADS:
         raise ParameterError(f"road = {point['road']!r}: must be one of {ROADS}")
-    return POINT_DEFAULTS | point
+    out = POINT_DEFAULTS | point
+    if out["damper"] in ("conventional", "fixed_re", "linear"):  # no controller: the policy does not apply
+        out["policy"] = None
+    if out["damper"] != "fixed_re":
+        out["re_ohm"] = None  # set by the controller (or no generator)
+    return out
 
 
 def point_case(point: dict, record_dt_s: float = 1e-3):
@@ -230,7 +235,7 @@ def point_case(point: dict, record_dt_s: float = 1e-3):
     for k, cls in _model_fields().items():
         if k in pt:
             model[cls][k] = pt[k]
-    d = damper_by_name(pt["damper"], pt["policy"], pt["re_ohm"])
+    d = damper_by_name(pt["damper"], pt["policy"] or "feasible", pt["re_ohm"])
     return prepare_case(road, d, pt["speed_kmh"], None, thesis_vehicle(**model["VehicleParams"]),
                         thesis_generator(**model["GeneratorParams"]), thesis_circuit(**model["CircuitParams"]),
                         record_dt_s=record_dt_s)
