@@ -301,7 +301,8 @@ def run_sweep(spec: Spec, workers: int | None = None, progress: bool = True, log
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description="run a chapter notebook over a grid of parameters (papermill)")
+    ap = argparse.ArgumentParser(prog="python -m regen_suspension.sweep",
+                                 description="run a chapter notebook over a grid of parameters (papermill)")
     ap.add_argument("spec", nargs="?", help="the sweep's YAML spec (see notebooks/sweeps/)")
     ap.add_argument("--workers", type=int, default=None, help="cases run at once (default: spec, else the cores)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
