@@ -154,60 +154,38 @@ def switch_aware_mean_square(x, theta, charging, zero_in_shunt: bool = False, po
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
+def _segment(xa, xb, ca, cb, th, zero_in_shunt):
+    """The mean of one sample interval: the trapezoid, or the charging and shunt shares of its ends."""
+    trap = 0.5 * (xa + xb)
+    if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
+        return trap
+    x_ch = trap if (ca and cb) else (xa if ca else (xb if cb else trap))
+    x_sh = trap if ((not ca) and (not cb)) else (xa if not ca else (xb if not cb else (0.0 if zero_in_shunt else trap)))
+    return th * x_ch + (1.0 - th) * x_sh
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _switch_aware_sum(x, theta, c, zero_in_shunt, square, k, phi):
     """Sum over the sample intervals of :func:`switch_aware_mean`'s segment values, in one pass.
 
     ``square``: of x * x. Located switches (``k``, ``phi``) replace their interval's value.
     """
-    n = x.size
     total = 0.0
-    for i in range(n - 1):
+    for i in range(x.size - 1):
         xa = x[i] * x[i] if square else x[i]
         xb = x[i + 1] * x[i + 1] if square else x[i + 1]
-        ca, cb = c[i], c[i + 1]
-        trap = 0.5 * (xa + xb)
-        th = theta[i]
-        if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
-            total += trap
-            continue
-        if ca and cb:
-            x_ch = trap
-        elif ca:
-            x_ch = xa
-        elif cb:
-            x_ch = xb
-        else:
-            x_ch = trap
-        if (not ca) and (not cb):
-            x_sh = trap
-        elif not ca:
-            x_sh = xa
-        elif not cb:
-            x_sh = xb
-        else:
-            x_sh = 0.0 if zero_in_shunt else trap
-        total += th * x_ch + (1.0 - th) * x_sh
+        total += _segment(xa, xb, c[i], c[i + 1], theta[i], zero_in_shunt)
+    v = np.empty(6)
     for q in range(k.size):  # located switches: a trapezoid on each side of the switch, up to its limit
         j = k[q]
         s = phi[q]
         r = s - 1.0
-        v = np.empty(6)
         for m in range(6):
             v[m] = x[j - 2 + m] * x[j - 2 + m] if square else x[j - 2 + m]
         left = v[2] * (s + 1.0) * (s + 2.0) / 2.0 - v[1] * s * (s + 2.0) + v[0] * s * (s + 1.0) / 2.0
         right = v[3] * (r - 1.0) * (r - 2.0) / 2.0 - v[4] * r * (r - 2.0) + v[5] * r * (r - 1.0) / 2.0
-        # undo the interval's unlocated value, then add the located one
-        xa, xb = v[2], v[3]
-        ca, cb = c[j], c[j + 1]
-        trap = 0.5 * (xa + xb)
-        th = theta[j]
-        if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
-            old = trap
-        else:
-            x_ch = trap if (ca and cb) else (xa if ca else (xb if cb else trap))
-            x_sh = trap if ((not ca) and (not cb)) else (xa if not ca else (xb if not cb else (0.0 if zero_in_shunt else trap)))
-            old = th * x_ch + (1.0 - th) * x_sh
-        total += 0.5 * (xa + left) * s + 0.5 * (right + xb) * (1.0 - s) - old
+        located = 0.5 * (v[2] + left) * s + 0.5 * (right + v[3]) * (1.0 - s)
+        total += located - _segment(v[2], v[3], c[j], c[j + 1], theta[j], zero_in_shunt)
     return total
 
 
@@ -245,18 +223,11 @@ def switch_points(w: dict, run):
     k = k[(mode[k - 2] == mode[k]) & (mode[k - 1] == mode[k]) & (mode[k + 2] == mode[k + 1]) & (mode[k + 3] == mode[k + 1])]
     if k.size == 0:
         return k, np.empty(0)
-    from .simulation import switch_velocity
+    from .simulation import switch_velocities
 
     zd = np.asarray(w["zdot_mps"], float)
     p = run.case.p
-    if p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] != L.POLICY_FEASIBLE:  # closed form, as switch_velocity
-        z0 = (p[L.E_B] + p[L.E_D]) / p[L.K_MOTOR]
-        za, zb = zd[k], zd[k + 1]
-        lo, hi = np.minimum(za, zb), np.maximum(za, zb)
-        pos = (lo <= z0) & (z0 <= hi) & ~((lo <= -z0) & (-z0 <= hi) & (np.abs(za + z0) < np.abs(za - z0)))
-        zs = np.where(pos, z0, -z0)
-    else:
-        zs = np.array([switch_velocity(float(zd[j]), float(zd[j + 1]), p) for j in k])
+    zs = switch_velocities(np.ascontiguousarray(zd[k]), np.ascontiguousarray(zd[k + 1]), p)
     # quadratic through (-2, z[k-2]), (-1, z[k-1]), (0, z[k]): z(s) = c0 + c1 s + c2 s^2
     c0 = zd[k]
     c1 = 0.5 * (3.0 * zd[k] - 4.0 * zd[k - 1] + zd[k - 2])

@@ -24,6 +24,7 @@ with a message that names it.
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from dataclasses import dataclass, field
 
@@ -46,7 +47,7 @@ from .roads import Road, SineRoad
 #: numba's threading layer, pinned so that a machine with TBB installed runs what every other runs: GNU OpenMP
 #: is thread-safe (a Dask worker may call the kernel from several threads) but not fork-safe (process pools
 #: must use 'spawn'; :func:`regen_suspension.sweeps.grid_sweep` refuses 'fork'). NUMBA_THREADING_LAYER overrides.
-THREADING_LAYER = numba.config.THREADING_LAYER if "NUMBA_THREADING_LAYER" in __import__("os").environ else "omp"
+THREADING_LAYER = numba.config.THREADING_LAYER if "NUMBA_THREADING_LAYER" in os.environ else "omp"
 numba.config.THREADING_LAYER = THREADING_LAYER
 
 DT_MAX_S = 1e-3
@@ -196,6 +197,15 @@ def switch_velocity(za, zb, p):
             return z0
         return -z0
     return _bisect_mode(za, zb, p)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def switch_velocities(za, zb, p):
+    """:func:`switch_velocity` for each pair of arrays ``za[j], zb[j]`` (compiled: one call for all)."""
+    out = np.empty(za.size)
+    for j in range(za.size):
+        out[j] = switch_velocity(za[j], zb[j], p)
+    return out
 
 
 @numba.njit(cache=True, error_model="numpy")
