@@ -7,6 +7,7 @@ parameters of each case are columns of its row.
 """
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 
@@ -171,6 +172,7 @@ POINT_DEFAULTS = {
 ROADS = ("city", "offroad")
 
 
+@functools.cache
 def _model_fields() -> dict:
     """{field name: parameter class name} of the vehicle, generator and circuit parameters a point may set."""
     import dataclasses
@@ -272,13 +274,12 @@ def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1
     return rows
 
 
-def _chunk_key(points: list[dict], options: dict) -> str:
+def _chunk_key(points: list[dict], options: dict, source: str) -> str:
+    """Name of a chunk's checkpoint: its points, the options and ``source`` (:func:`~regen_suspension.paths.source_key`)."""
     import hashlib
     import json
 
-    from .paths import source_key
-
-    text = json.dumps({"points": points, "options": options, "source": source_key()}, sort_keys=True, default=repr)
+    text = json.dumps({"points": points, "options": options, "source": source}, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -356,7 +357,11 @@ def grid_sweep(grid, *, executor=None, chunk_size: int | None = None, checkpoint
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
     results: list = [None] * len(chunks)
-    files = [None if folder is None else folder / f"chunk-{_chunk_key(c, options)}.pkl" for c in chunks]
+    if folder is not None:
+        from .paths import source_key
+
+        source = source_key()  # the package's source and data, read once per sweep
+    files = [None if folder is None else folder / f"chunk-{_chunk_key(c, options, source)}.pkl" for c in chunks]
     todo = []
     for i, f in enumerate(files):
         if f is not None and f.is_file():

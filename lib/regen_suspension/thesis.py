@@ -185,9 +185,6 @@ def feasibility_claims(sp: pd.DataFrame, city_name: str, offroad_name: str, gene
     return pd.DataFrame(rows)
 
 
-_source_key = source_key  # the studies' cache key (regen_suspension.paths.source_key)
-
-
 def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
     """:class:`Studies` at the thesis's parameters, computed once and kept on disk.
 
@@ -203,7 +200,7 @@ def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
 
     if not cache:
         return Studies(stand_in=stand_in)
-    path = cache_dir() / f"studies-{check_stand_in(stand_in)}-{_source_key()}.pkl"
+    path = cache_dir() / f"studies-{check_stand_in(stand_in)}-{source_key()}.pkl"
     if path.is_file():
         try:
             with open(path, "rb") as fh:
