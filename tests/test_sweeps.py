@@ -83,25 +83,27 @@ def test_process_pool_gives_identical_results():
     pd.testing.assert_frame_equal(serial, pooled, check_exact=True)
 
 
-def test_dask_local_cluster_gives_identical_results(tmp_path):
+def test_dask_local_cluster_gives_identical_results():
     distributed = pytest.importorskip("distributed")
+    from regen_suspension import jit_cache
     from regen_suspension._dask import worker_state
 
-    serial = sweeps.grid_sweep(MIXED, progress=False)
+    serial = sweeps.grid_sweep(MIXED, progress=False)  # compiles (or loads) every shape here first
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             distributed.Client(cl) as client:
-        ex = sweeps.dask_executor(client, tmp_path / "numba")
+        ex = sweeps.dask_executor(client)
         dask = sweeps.grid_sweep(MIXED, executor=ex, chunk_size=2, progress=False)  # 9 chunks on 2 workers
         states = list(client.run(worker_state).values())
     pd.testing.assert_frame_equal(serial, dask, check_exact=True)
-    assert len({s["cache_dir"] for s in states}) == 2, "a numba cache folder per worker"
-    assert all(s["cache_dir"].startswith(str(tmp_path)) for s in states)
+    # every worker keys its compiled cache to the source it imported, which is this process's
+    assert {s["code_key"] for s in states} == {jit_cache.CODE_KEY}
+    assert {s["cache_path"] for s in states} == {str(jit_cache.compiled_dir())}
     # each model shape's integrator compiled once per worker (quarter, half and full car), not per task
     assert all(s["signatures"] and set(s["signatures"].values()) == {1} for s in states), states
     assert set().union(*(s["signatures"] for s in states)) == {"batch_1_1", "batch_2_2", "batch_3_4"}
     assert all(s["threading_layer"] == "omp" for s in states)
-    # the serial sweep above compiled into the package's own cache: each new worker folder starts from it
-    assert all(s["seeded_files"] > 0 for s in states), states
+    # the serial sweep above filled the shared folder: the workers loaded the integrators, compiled none
+    assert all(s["cache_hits"] > 0 and s["cache_misses"] == 0 for s in states), states
 
 
 def test_cached_speed_sweep_is_the_sweep_and_its_key_holds_every_input(tmp_path, monkeypatch):

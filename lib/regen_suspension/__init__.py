@@ -20,6 +20,7 @@ Public API::
     car = rs.vehicle_preset("thesis_car", "full")            # half and full cars on the same core
     rs.simulate_vehicle(car, rs.city_road(), rs.vehicle_damper(car, "continuous_symmetric"), 50).metrics()
 """
+from . import jit_cache  # first: numba's cache is keyed to the source before anything is compiled
 from . import paths
 from .circuit import charging_threshold_mps, fixed_re_force, power_split, required_re
 from .dampers import (DAMPER_NAMES, ContinuousAsymmetricLaw, ContinuousSymmetricLaw, Damper, LinearLaw,

@@ -176,7 +176,7 @@ def _baseline_s_per_case(freqs=(1.0, 9.0, 15.0)):
 
 
 def _warmup_cold() -> float:
-    """First-call cost in a fresh process with an empty numba cache."""
+    """First-call cost in a fresh process with an empty compiled cache."""
     code = (
         "import time; t=time.perf_counter();"
         "import regen_suspension as rs;"
@@ -186,7 +186,7 @@ def _warmup_cold() -> float:
         "print(time.perf_counter()-t)"
     )
     with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=d)
+        env = dict(os.environ, REGEN_COMPILED_DIR=d)
         res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     return float(res.stdout.strip().splitlines()[-1])
 
@@ -230,10 +230,9 @@ def _sweep_keys() -> dict:
 
     from distributed import Client, LocalCluster
 
-    with tempfile.TemporaryDirectory() as d, \
-            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             Client(cl) as client:
-        ex = sweeps.dask_executor(client, Path(d) / "numba")
+        ex = sweeps.dask_executor(client)  # the workers load the compiled cache the serial sweep filled
         sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16, progress=False)  # warm the workers
         out["dask_sweep_s"] = _median_time(lambda: sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16,
                                                                      progress=False))

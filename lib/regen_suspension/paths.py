@@ -6,15 +6,20 @@
 * :func:`runs_dir` - ``runs/`` of the repository (``REGEN_RUNS_DIR`` overrides): every figure under
   ``runs/figures``, every table as CSV directly in ``runs/``.
 * :func:`cache_dir` - ``runs/.cache`` (``REGEN_CACHE_DIR`` overrides): results kept between runs,
-  keyed by a hash of the source that computed them.
+  keyed by :func:`source_key`. The compiled code lives apart, under ``runs/.cache/compiled/<code key>``
+  (:mod:`regen_suspension.jit_cache`).
 * :func:`output_dir` - a notebook's ``out_dir`` parameter resolved: ``""`` is :func:`runs_dir`, a
   relative path is taken from the repository root, never from the notebook's folder.
 """
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
+from importlib import metadata
 from pathlib import Path
+
+from .jit_cache import CODE_KEY
 
 
 FIGURE_FORMATS = ("png", "svg", "pdf")
@@ -91,11 +96,15 @@ def save_table(df, out_dir, name: str) -> Path:
 
 
 def source_key() -> str:
-    """Hash of everything results depend on: the package's source and the data files."""
-    import hashlib
+    """Key of cached results: the package's code key, the data files and the numerical libraries' versions.
 
-    h = hashlib.sha256()
-    for f in sorted(Path(__file__).parent.glob("*.py")) + sorted(p for p in data_dir().iterdir() if p.is_file()):
+    The code part is :data:`regen_suspension.jit_cache.CODE_KEY`, taken when the package was imported
+    (the code this process runs, and the key of its compiled cache); the data files are read now.
+    """
+    h = hashlib.sha256(CODE_KEY.encode())
+    for name in ("scipy", "pandas"):
+        h.update(f"|{name}={metadata.version(name)}".encode())
+    for f in sorted(p for p in data_dir().iterdir() if p.is_file()):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]

@@ -548,14 +548,13 @@ def headline_metrics(roads: dict, damper, speed_kmh: float, *, generator=None) -
 def dask_executor(client, cache_root=None):
     """A ``concurrent.futures`` executor on a Dask cluster, with its workers prepared for sweeps.
 
-    Registers :class:`regen_suspension._dask.NumbaWorkerSetup` on every worker (a numba cache folder
-    per worker under ``cache_root``, default ``runs/.cache/numba-dask``; the pinned threading layer;
-    one compile per worker) and returns ``client.get_executor(pure=False)``: tasks with random
-    inputs must never be taken for one another. Pass the result to :func:`grid_sweep`.
+    Registers :class:`regen_suspension._dask.NumbaWorkerSetup` on every worker (the compiled cache
+    keyed by the worker's own source, under ``cache_root`` if given, else where every process of the
+    package keeps it; the pinned threading layer; one compile or load per worker) and returns
+    ``client.get_executor(pure=False)``: tasks with random inputs must never be taken for one
+    another. Pass the result to :func:`grid_sweep`.
     """
     from ._dask import NumbaWorkerSetup
-    from .paths import cache_dir
 
-    root = cache_root or (cache_dir() / "numba-dask")
-    client.register_plugin(NumbaWorkerSetup(str(root)))
+    client.register_plugin(NumbaWorkerSetup(None if cache_root is None else str(cache_root)))
     return client.get_executor(pure=False)

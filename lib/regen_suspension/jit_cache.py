@@ -1,0 +1,162 @@
+"""numba's on-disk cache of this package, keyed by the source that compiled it.
+
+numba checks a cached function only against the one file it is defined in. The physics of
+``dampers.py``, ``circuit.py`` and ``model.py`` is compiled into kernels defined in other files, so
+with numba's own cache an edited damper law would be served from the old compiled kernel. Here
+every compiled function of the package is cached in one folder per *code key*:
+
+    ``<root>/<CODE_KEY>/``, with ``<root>`` = ``REGEN_COMPILED_DIR``, else ``NUMBA_CACHE_DIR``,
+    else ``<repository>/runs/.cache/compiled``.
+
+:data:`CODE_KEY` hashes every ``.py`` file of the package and the Python, numba and numpy
+versions. Any edit anywhere in the package gives a new key, hence an empty folder and a fresh
+compile: compiled code is never older than its source. The key is taken once, when the package is
+imported, because it names the code this process runs (a running kernel keeps the functions it
+imported; restart it after an edit). The same key is part of
+:func:`regen_suspension.paths.source_key`, which keys the cached results.
+
+Processes on one machine share the folder (numba writes each cache file to a temporary name and
+renames it, so concurrent readers and writers are safe on a local disk); a Dask worker started with
+another source computes another key and so never reads this one. The :data:`KEEP` most recently
+written key folders are kept, older ones removed.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numba
+import numpy
+from numba.core import caching
+from numba.core.dispatcher import Dispatcher
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+KEEP = 6  #: key folders kept under the root (an older checkout's kernels are recompiled if it comes back)
+ROOT_ENV = "REGEN_COMPILED_DIR"
+
+
+def code_key(package_dir: Path = PACKAGE_DIR) -> str:
+    """Hash of every ``.py`` file under ``package_dir`` and of the Python, numba and numpy versions."""
+    h = hashlib.sha256()
+    for version in (sys.version, numba.__version__, numpy.__version__):
+        h.update(version.encode() + b"\0")
+    for f in sorted(p for p in package_dir.rglob("*.py") if "__pycache__" not in p.parts):
+        h.update(str(f.relative_to(package_dir)).encode() + b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+#: the key of the code this process imported
+CODE_KEY = code_key()
+
+
+def compiled_root() -> Path:
+    """Folder holding one subfolder of compiled code per code key (see the module docstring)."""
+    env = os.environ.get(ROOT_ENV) or os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return Path(env).resolve()
+    return PACKAGE_DIR.parents[1] / "runs" / ".cache" / "compiled"
+
+
+def compiled_dir() -> Path:
+    """This process's compiled-code folder: ``compiled_root() / CODE_KEY``."""
+    return compiled_root() / CODE_KEY
+
+
+def _prune(root: Path, keep: int = KEEP) -> None:
+    """Remove all but the ``keep`` most recently written key folders under ``root``."""
+    try:
+        folders = sorted((d for d in root.iterdir() if d.is_dir() and len(d.name) == len(CODE_KEY)),
+                         key=lambda d: d.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for d in folders[keep:]:
+        if d.name != CODE_KEY:
+            shutil.rmtree(d, ignore_errors=True)
+
+
+class KeyedLocator(caching._CacheLocator):
+    """numba cache locator for the functions of this package: the folder and the stamp are the code key.
+
+    Claims every function whose source file lies in the package (numba's other locators, which
+    key a function to its own file only, are never reached for them) and no other function.
+    """
+
+    def __init__(self, py_func, py_file, path: Path):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        self._cache_path = str(path)
+
+    def get_cache_path(self):
+        return self._cache_path
+
+    def get_source_stamp(self):
+        return CODE_KEY
+
+    def get_disambiguator(self):
+        return str(self._lineno)
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        try:
+            inside = Path(py_file).resolve().is_relative_to(PACKAGE_DIR)
+        except (OSError, ValueError):
+            inside = False
+        if not inside:
+            return None
+        fallback = Path(tempfile.gettempdir()) / f"regen-suspension-compiled-{getattr(os, 'getuid', lambda: 0)()}" / CODE_KEY
+        for path in (compiled_dir(), fallback):
+            self = cls(py_func, py_file, path)
+            try:
+                new = not path.is_dir()
+                self.ensure_cache_path()
+            except OSError:
+                continue
+            if new:
+                _prune(path.parent)
+            return self
+        raise RuntimeError(f"cannot write numba's compiled cache at {compiled_dir()} nor at {fallback}: "
+                           f"set {ROOT_ENV} to a writable folder")
+
+
+def install() -> None:
+    """Put :class:`KeyedLocator` first in numba's locators (once); called when the package is imported."""
+    if KeyedLocator not in caching.CacheImpl._locator_classes:
+        caching.CacheImpl._locator_classes.insert(0, KeyedLocator)
+
+
+def dispatchers() -> list:
+    """Every cached numba function of the package that this process has imported."""
+    seen, out = set(), []
+    for name, module in list(sys.modules.items()):
+        if module is None or not name.startswith(__package__):
+            continue
+        values = list(vars(module).values())
+        for v in list(values):
+            if isinstance(v, dict):
+                values.extend(v.values())
+        for obj in values:
+            if isinstance(obj, Dispatcher) and id(obj) not in seen and obj._cache.__class__.__name__ != "NullCache":
+                seen.add(id(obj))
+                out.append(obj)
+    return out
+
+
+def relocate(root) -> int:
+    """Cache every imported compiled function of the package under ``root / CODE_KEY`` from now on.
+
+    For processes (Dask workers) that import the package before they are told where to cache. Sets
+    ``REGEN_COMPILED_DIR`` for this process and returns how many functions were moved.
+    """
+    os.environ[ROOT_ENV] = str(root)
+    fns = dispatchers()
+    for fn in fns:
+        fn.enable_caching()
+    return len(fns)
+
+
+install()

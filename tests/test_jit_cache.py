@@ -1,0 +1,99 @@
+"""Compiled code is never older than its source.
+
+numba keys a cached function to its own file only; the package's physics is compiled into kernels of
+other files. :mod:`regen_suspension.jit_cache` keys the whole compiled cache to the package's
+source. Here a copy of the package is edited (a damper law, the circuit, the model) and a new
+process must compute the edited physics, which a run of the same edited source with numba switched
+off (the interpreter runs exactly the source) tells independently.
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from regen_suspension import jit_cache, paths
+
+PACKAGE = Path(jit_cache.__file__).resolve().parent
+
+PROBE = """
+import json
+import regen_suspension as rs
+from regen_suspension import jit_cache, paths
+damper = {damper}
+run = rs.simulate(rs.SineRoad(0.01, 1.5), damper, duration_s=2.0)
+out = {{"peak_force_n": float(run.df.force_n.abs().max()), "rms_acc_mps2": float((run.df.as_mps2 ** 2).mean() ** 0.5)}}
+if {sweeps}:
+    out["sweep_cached"] = float(rs.sine_sweep([1.5], 0.01, damper, cache=True).iloc[0]["peak_acc_mps2"])
+    out["sweep_fresh"] = float(rs.sine_sweep([1.5], 0.01, damper).iloc[0]["peak_acc_mps2"])
+print(json.dumps(out | {{"code_key": jit_cache.CODE_KEY, "source_key": paths.source_key(),
+                  "cache_path": getattr(getattr(rs.simulation._run_batch, "_cache", None), "_cache_path", "")}}))
+"""
+
+#: (file, the line as it stands, the edited line, the damper the probe runs)
+EDITS = {
+    "damper law": ("dampers.py", "    return p[L.C_LIN] * zd\n", "    return 2.0 * p[L.C_LIN] * zd\n", "rs.linear()"),
+    "circuit": ("circuit.py", "    return p[L.K_MOTOR] * i, target, i, re, mode, di\n",
+                "    return 2.0 * p[L.K_MOTOR] * i, target, i, re, mode, di\n", "rs.fixed_re(10.0)"),
+    "model": ("model.py", "    fs = p[L.KS] * (zb - xu)\n", "    fs = 2.0 * p[L.KS] * (zb - xu)\n", "rs.linear()"),
+}
+
+
+def _probe(tree: Path, damper: str, env: dict, sweeps: bool = True) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree / "lib"), REGEN_REPO_DIR=str(tree), **env)
+    env.pop("REGEN_DATA_DIR", None)
+    res = subprocess.run([sys.executable, "-c", PROBE.format(damper=damper, sweeps=sweeps)], env=env, cwd=tree,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    """A copy of the package and the data, without any compiled files of its own."""
+    root = tmp_path_factory.mktemp("edited")
+    shutil.copytree(PACKAGE, root / "lib" / PACKAGE.name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(paths.data_dir(), root / "data")
+    return root
+
+
+def test_the_locator_claims_the_package_and_nothing_else():
+    from regen_suspension import simulation
+
+    assert simulation._run_batch._cache._cache_path == str(jit_cache.compiled_dir())
+    assert jit_cache.compiled_dir().name == jit_cache.CODE_KEY
+    assert jit_cache.KeyedLocator.from_function(json.dumps, json.__file__) is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("what", list(EDITS))
+def test_an_edit_of_the_physics_is_computed_by_the_next_process(tree, tmp_path, what):
+    name, line, edited, damper = EDITS[what]
+    source = tree / "lib" / PACKAGE.name / name
+    text = source.read_text()
+    assert text.count(line) == 1, f"the probe's line is no longer in {name}: update EDITS"
+    # the compiled root holds what this process compiled for the unedited source (copied there)
+    root = tmp_path / "compiled"
+    shutil.copytree(jit_cache.compiled_dir(), root / jit_cache.CODE_KEY)
+    env = {"REGEN_COMPILED_DIR": str(root), "REGEN_CACHE_DIR": str(tmp_path / "results")}
+    before = _probe(tree, damper, env)
+    assert before["code_key"] == jit_cache.CODE_KEY, "an unedited copy has this package's key"
+    assert before["cache_path"] == str(root / jit_cache.CODE_KEY)
+    source.write_text(text.replace(line, edited))
+    try:
+        after = _probe(tree, damper, env)
+        interpreted = _probe(tree, damper, env | {"NUMBA_DISABLE_JIT": "1"}, sweeps=False)
+    finally:
+        source.write_text(text)
+    assert after["code_key"] != before["code_key"] and after["source_key"] != before["source_key"]
+    assert after["cache_path"] == str(root / after["code_key"]), "a new folder for the new source"
+    for k in ("peak_force_n", "rms_acc_mps2"):
+        # the edit doubles a force: the result must move by far more than 1 %
+        assert abs(after[k] / before[k] - 1.0) > 0.01, (what, k, before[k], after[k])
+        # compiled against interpreted arithmetic of the same source (libm, operation order): 1e-9
+        assert after[k] == pytest.approx(interpreted[k], rel=1e-9), (what, k)
+    # the results cache files the edited physics under the edited key, never the old numbers
+    assert after["sweep_cached"] == after["sweep_fresh"] != before["sweep_fresh"]
