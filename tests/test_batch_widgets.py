@@ -77,6 +77,14 @@ def test_bad_worker_count_fails_in_one_line_before_any_kernel(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+def test_an_unwritable_out_folder_fails_in_one_line_before_any_kernel():
+    proc = subprocess.run([sys.executable, "-m", "regen_suspension.batch", "--out", "/proc/no-such-folder/runs"],
+                          capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: --out /proc/no-such-folder/runs: cannot write there"), lines[0]
+
+
 def test_a_failing_notebook_keeps_its_executed_notebook_and_no_partial_figures(tmp_path, monkeypatch):
     """A notebook that saves a figure and then fails: its executed notebook and HTML stay, its figure
     does not land, and the previous good set of that notebook is left as it was."""

@@ -33,6 +33,16 @@ CASES = [
     (lambda: rs.sine_sweep([1.0, -2.0]), ["freqs_hz", "-2", "> 0"]),
     (lambda: rs.speed_sweep([10.0, 0.0], rs.city_road(length_m=200), "conventional"), ["speeds_kmh", "0", "> 0"]),
     (lambda: rs.damper("magic"), ["damper", "'magic'", "conventional"]),
+    (lambda: rs.simulate(rs.city_road(), rs.conventional(), speed_kmh="50"), ["speed_kmh", "'50'", "number, not a string"]),
+    (lambda: rs.simulate(rs.SineRoad(0.01, 1.0), rs.conventional(), duration_s="2"), ["duration_s", "'2'", "not a string"]),
+    (lambda: rs.simulate(rs.conventional(), rs.city_road(), speed_kmh=50), ["road = Damper 'conventional'", "must be a road",
+                                                                            "swapped"]),
+    (lambda: rs.simulate(rs.city_road(), 42, speed_kmh=50), ["damper = 42", "Damper or one of the names", "fixed_re"]),
+    (lambda: rs.simulate(rs.city_road(), "magic", speed_kmh=50), ["damper", "'magic'", "conventional"]),
+    (lambda: rs.vehicle_preset("thesis_car", "half", wheelbase=2.6), ["unknown field(s) ['wheelbase']", "'a_m'", "'b_m'",
+                                                                        "a_m + b_m"]),
+    (lambda: rs.simulate_vehicle(rs.vehicle_preset("thesis_car", "half"), rs.city_road(), ["conventional", 3], 50),
+     ["damper = 3", "Damper or one of the names"]),
 ]
 
 
@@ -101,3 +111,28 @@ def test_make_rhs_checks_the_state_length():
     assert len(f(0.0, [0.0] * 5)) == 5
     with pytest.raises(rs.ParameterError, match="pack_params"):
         rs.make_rhs(np.zeros(3), *rs.SineRoad(0.01, 1.0).functions())
+
+
+def test_a_damper_by_name_is_the_damper_of_that_name():
+    road = rs.SineRoad(0.01, 1.5)
+    for name in ("conventional", "continuous_symmetric", "linear"):
+        by_name = rs.simulate(road, name, duration_s=3.0).metrics()
+        by_object = rs.simulate(road, rs.damper(name), duration_s=3.0).metrics()
+        assert by_name.equals(by_object), name
+    car = rs.vehicle_preset("thesis_car", "half")
+    assert rs.simulate_vehicle(car, road, "conventional", 50.0, 3.0).metrics().equals(
+        rs.simulate_vehicle(car, road, rs.conventional(), 50.0, 3.0).metrics())
+
+
+def test_a_profile_in_millimetres_read_as_metres_is_refused(tmp_path):
+    x = np.arange(0.0, 100.0, 0.05)
+    h_m = 0.01 * np.sin(2 * np.pi * x / 5.0)  # 1 cm waves 5 m long: RMS slope 0.009
+    for name, h in (("elevation_m", 1000.0 * h_m), ("elevation_mm", 1000.0 * h_m), ("elevation_m", h_m)):
+        f = tmp_path / f"{name}.csv"
+        np.savetxt(f, np.c_[x, h], delimiter=",", header=f"distance_m,{name}", comments="")
+        if name == "elevation_m" and h is not h_m:
+            with pytest.raises(rs.ProfileError, match=r"RMS slope of 8.88 m/m.*millimetres.*elevation_mm"):
+                rs.read_profile_csv(f)
+        else:  # the same numbers named in millimetres, or the profile in metres: read, and equal
+            # savetxt keeps 18 digits and mm -> m is one division: round-off only
+            assert np.allclose(rs.read_profile_csv(f, detrend=False).elevation_m, h_m, atol=1e-12)

@@ -53,6 +53,18 @@ def test_bad_spec_is_refused_with_its_reason(tmp_path, body, words):
         assert w in str(exc.value)
 
 
+def test_a_yaml_syntax_error_or_an_unwritable_output_is_one_line_and_exit_2(tmp_path):
+    broken = tmp_path / "broken.yaml"
+    broken.write_text(f"notebook: {PROBE}\nparameters:\n  x: [1.0, 2.0\n")
+    unwritable = _spec(tmp_path, "unwritable.yaml", output="/proc/no-such-folder/out", parameters={"x": [1.0]})
+    for spec, words in ((broken, ["broken.yaml", "not valid YAML at line 4", "expected ',' or ']'"]),
+                        (unwritable, ["unwritable.yaml", "/proc/no-such-folder/out", "cannot write there"])):
+        r = _cli(spec)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+        assert all(w in lines[0] for w in words), lines[0]
+
+
 def test_a_chapter_spec_is_checked_against_the_notebooks_ranges(tmp_path):
     spec = _spec(tmp_path, notebook="04_energy_regeneration", parameters={"speed_kmh": [50.0, -5.0]})
     with pytest.raises(rs.ParameterError, match=r"case 2 of 2 .*speed_kmh .*= -5: must be > 0"):

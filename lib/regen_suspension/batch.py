@@ -504,7 +504,7 @@ def main(argv=None) -> int:
             print(f"{name}: {refresh_checked_outputs(NOTEBOOK_DIR / f'{name}.ipynb')} checked cells stored")
         return 0
     from .parameters import ParameterError
-    from .paths import runs_dir
+    from .paths import runs_dir, writable_dir
 
     out = Path(args.out).resolve() if args.out else runs_dir()
     params = {k: _value(v) for k, v in args.parameter}
@@ -519,6 +519,11 @@ def main(argv=None) -> int:
         return 2
     if args.workers is not None and args.workers < 1:
         print(f"error: --workers {args.workers}: must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        writable_dir(out, "--out")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     failed = [name for name, ok in run_chapters(names, out, params, args.workers) if not ok]

@@ -390,3 +390,16 @@ def damper(name: str, policy: str = "feasible", re_ohm: float | None = None) -> 
     if name == "linear":
         return linear()
     raise ParameterError(f"damper = {name!r}: must be one of {DAMPER_NAMES}")
+
+
+def as_damper(value, what: str = "damper") -> Damper:
+    """``value`` if it is a :class:`Damper`, the damper of that name (:func:`damper`) if it is a string.
+
+    Raises :class:`ParameterError` naming ``what``, the value and the allowed names otherwise.
+    """
+    if isinstance(value, Damper):
+        return value
+    if isinstance(value, str):
+        return damper(value)
+    raise ParameterError(f"{what} = {value!r}: must be a Damper or one of the names {DAMPER_NAMES} "
+                         "(rs.damper(name, policy, re_ohm) for the options)")

@@ -76,6 +76,19 @@ def output_dir(out_dir: str | os.PathLike = "") -> Path:
     return d
 
 
+def writable_dir(path, what: str = "--out") -> Path:
+    """``path`` created if needed and checked writable; a ValueError names ``what``, the path and the reason."""
+    import tempfile
+
+    d = Path(path)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=d).close()
+    except OSError as exc:
+        raise ValueError(f"{what} {d}: cannot write there ({exc.strerror or exc}); give a folder you can write to") from None
+    return d
+
+
 def notebook_dir() -> Path:
     """The repository's ``notebooks/`` folder."""
     return repo_root() / "notebooks"

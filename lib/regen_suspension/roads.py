@@ -475,6 +475,21 @@ class MeasuredRoad(Road):
     elevation_m: np.ndarray = field(repr=False)
     label: str = "measured"
 
+    #: largest RMS slope (rise per metre) a profile may have. ISO 8608's roughest class, H, has about
+    #: 0.25 at 10 cycles/m; a profile in millimetres read as metres has a thousand times its slope.
+    MAX_RMS_SLOPE = 1.0
+
+    def __post_init__(self):
+        x, h = np.asarray(self.distance_m, float), np.asarray(self.elevation_m, float)
+        if x.shape != h.shape or x.ndim != 1 or x.size < 2:
+            raise ProfileError(f"{self.label}: distance_m and elevation_m must be 1-D arrays of one length (>= 2), "
+                               f"found shapes {x.shape} and {h.shape}")
+        rms_slope = float(np.sqrt(np.mean((np.diff(h) / np.diff(x)) ** 2)))
+        if not rms_slope <= self.MAX_RMS_SLOPE:
+            raise ProfileError(f"{self.label}: elevation_m has an RMS slope of {rms_slope:.3g} m/m, above the "
+                               f"{self.MAX_RMS_SLOPE:g} no road has (ISO 8608 class H: about 0.25): "
+                               "is the elevation in millimetres? Name the column elevation_mm")
+
     @property
     def name(self):
         return self.label

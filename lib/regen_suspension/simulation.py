@@ -48,7 +48,7 @@ _evaluate_body_jit = _JIT_ALL["evaluate_body"]
 _wheel_rate_jit = _JIT_ALL["wheel_rate"]
 
 _controller_jit = _JIT["controller_setting"]
-from .dampers import Damper, regenerative
+from .dampers import Damper, as_damper, regenerative
 from .model import N_AUX, N_STATE, fastest_rate, pack_params
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, check_positive,
                          thesis_circuit, thesis_generator, thesis_vehicle)
@@ -790,10 +790,17 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
     Raises :class:`ParameterError` for an input frequency above ``max_input_hz`` (Hz) and for a case
     whose estimated memory exceeds ``max_memory_mb`` (MB), before anything large is allocated.
     """
+    if not isinstance(road, Road):
+        hint = " (road and damper swapped?)" if isinstance(road, (Damper, str)) else ""
+        shown = f"{type(road).__name__} {road.name!r}" if isinstance(road, Damper) else repr(road)
+        raise ParameterError(f"road = {shown}: must be a road, e.g. rs.city_road() or rs.SineRoad(0.01, 1.5){hint}")
     vehicle = vehicle or thesis_vehicle()
-    damper = damper or regenerative()
+    damper = regenerative() if damper is None else as_damper(damper)
     generator = generator or thesis_generator()
     circuit = circuit or thesis_circuit()
+    for key, value in (("speed_kmh", speed_kmh), ("duration_s", duration_s), ("dt_s", dt_s)):
+        if isinstance(value, (str, bytes)):
+            raise ParameterError(f"{key} = {value!r}: must be a number, not a string")
     if isinstance(road, SineRoad):
         v = 0.0 if speed_kmh is None else check_positive("speed_kmh", speed_kmh, "vehicle speed, km/h") / 3.6
         if duration_s is None:

@@ -51,7 +51,7 @@ from pathlib import Path
 
 from .batch import NOTEBOOK_DIR, ParameterNameError, validate
 from .parameters import ParameterError
-from .paths import repo_root, write_atomic
+from .paths import repo_root, writable_dir, write_atomic
 
 SPEC_KEYS = ("notebook", "output", "parameters", "rows", "workers", "cells", "kernel", "timeout_s")
 RUNNER_PARAMETERS = ("out_dir", "metrics_path")
@@ -93,7 +93,13 @@ def load_spec(path) -> Spec:
     if not path.is_file():
         raise SpecError(f"spec {path}: no such file")
     with open(path, encoding="utf-8") as fh:
-        raw = yaml.safe_load(fh)
+        try:
+            raw = yaml.safe_load(fh)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise SpecError(f"spec {path.name}: not valid YAML{where}: {problem}") from None
     if not isinstance(raw, dict):
         raise SpecError(f"spec {path}: must be a YAML mapping with keys {list(SPEC_KEYS)}")
     unknown = sorted(set(raw) - set(SPEC_KEYS))
@@ -314,7 +320,8 @@ def main(argv=None) -> int:
         return 2
     try:
         spec = load_spec(args.spec)
-    except (SpecError, ParameterNameError, ParameterError) as exc:
+        writable_dir(spec.output, f"spec {Path(args.spec).name}: output")
+    except (SpecError, ParameterNameError, ParameterError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()

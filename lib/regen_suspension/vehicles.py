@@ -21,10 +21,11 @@ follows from the centre of mass: the front corners carry ``M b / L`` (half car) 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from .dampers import Damper, as_damper, regenerative
 from .parameters import G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive
 from .simulation import Case
 
@@ -404,7 +405,6 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
             dt_s=None, record_from_s: float = 0.0, stride: int = 1, record_dt_s=None, name: str = ""):
     """Build one vehicle case (validated) without running it; see :func:`simulate`."""
     from . import simulation as S
-    from .dampers import Damper, regenerative
     from .model import pack_params
     from .parameters import thesis_circuit, thesis_generator
     from .roads import SineRoad
@@ -420,9 +420,7 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
     dampers = list(damper) if isinstance(damper, (list, tuple)) else [damper or regenerative()] * nw
     if len(dampers) != nw:
         raise ParameterError(f"damper: {len(dampers)} given for {nw} wheels {model.wheels}: give one, or one per wheel")
-    for d in dampers:
-        if not isinstance(d, Damper):
-            raise ParameterError(f"damper = {d!r}: must be a Damper (rs.damper(name))")
+    dampers = [as_damper(d) for d in dampers]
     generator = generator or thesis_generator()
     circuit = circuit or thesis_circuit()
     sine = isinstance(pair.left, SineRoad)
@@ -740,6 +738,11 @@ def vehicle_preset(name: str = "thesis_car", kind: str = "full", **changes) -> V
     """A preset vehicle (:data:`PRESETS`) as a half or full car; ``changes`` override its fields."""
     if name not in PRESETS:
         raise ParameterError(f"preset = {name!r}: must be one of {tuple(PRESETS)}")
+    known = [f.name for f in fields(VehicleModel)]
+    unknown = sorted(set(changes) - set(known))
+    if unknown:
+        raise ParameterError(f"vehicle_preset({name!r}): unknown field(s) {unknown}; the fields are {known} "
+                             "(the wheelbase is a_m + b_m)")
     return PRESETS[name](kind, **changes)
 
 
