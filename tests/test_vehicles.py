@@ -446,3 +446,23 @@ def test_unrolled_kernels_are_the_generic_kernel_to_the_last_bit(city, monkeypat
     generic = [rec.copy() for _, rec, _ in run_cases(cases())]
     for a, b in zip(unrolled, generic):
         assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_the_vehicle_panel_runs_the_sizing_its_hint_names():
+    from regen_suspension import widgets as RW
+
+    panel = RW.VehiclePanel(vehicle="city bus", speed_kmh=30.0)
+    assert "8 thesis generators side by side per wheel" in panel.notes["vehicle"].value
+    # what it ran is that sizing: the same run with 8 units at each wheel, not the one longer coil
+    bus = RW.vehicle_by_choice("city bus", 0.6)
+    length = max(1000.0, RW.VEHICLE_RUN_S * 30.0 / 3.6 + bus.wheelbase_m + 1.0)
+    road = RW.road_by_choice("city (stand-in)", 1.0, length_m=length)
+    law = V.vehicle_damper(bus, "continuous_symmetric")
+    runs = {}
+    for sizing in ("units", "coil"):
+        g, c, n = V.sized_circuit(bus, sizing=sizing)
+        runs[sizing] = V.simulate(bus, road, law, 30.0, RW.VEHICLE_RUN_S, generator=g, circuit=c,
+                                  record_dt_s=RW.RECORD_DT_S).metrics()["total_energy_wh_per_km"]
+    assert panel.result["metrics"]["total_energy_wh_per_km"] == runs["units"] != runs["coil"]
+    panel.controls["vehicle"].value = "thesis car"
+    assert "1 thesis generator side by side per wheel" in panel.notes["vehicle"].value

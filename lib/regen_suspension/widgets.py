@@ -530,16 +530,23 @@ class VehiclePanel(Panel):
             off["flux_density_t"] = NO_GENERATOR
         return off
 
+    #: generator sizing of every wheel (:func:`regen_suspension.vehicles.sized_circuit`), as in notebook 07
+    sizing = "units"
+
     def hints(self, v):
+        from . import vehicles as VH
+
+        n = VH.sized_circuit(vehicle_by_choice(v["vehicle"], v["seat_fraction"]), sizing=self.sizing)[2]
         return {"seat_fraction": "0: over the rear axle, 1: over the front axle",
-                "vehicle": "law scaled to the vehicle; thesis generators side by side (bus: 8 per wheel)"}
+                "vehicle": f"law scaled to the vehicle; {n} thesis generator{'s' if n > 1 else ''} side by side "
+                           "per wheel"}
 
     def compute(self, v):
         from . import vehicles as VH
 
         model = vehicle_by_choice(v["vehicle"], v["seat_fraction"])
         d = VH.vehicle_damper(model, v["damper"], re_ohm=v["re_ohm"] if v["damper"] == "fixed_re" else None)
-        g, c, _n = VH.sized_circuit(model, thesis_generator(flux_density_t=v["flux_density_t"]))
+        g, c, _n = VH.sized_circuit(model, thesis_generator(flux_density_t=v["flux_density_t"]), sizing=self.sizing)
         length = max(1000.0, VEHICLE_RUN_S * v["speed_kmh"] / 3.6 + model.wheelbase_m + 1.0)
         road = road_by_choice(v["road"], v["road_factor"], length_m=length)
         run = VH.simulate(model, road, d, v["speed_kmh"], VEHICLE_RUN_S, generator=g, circuit=c, record_dt_s=RECORD_DT_S)
