@@ -121,7 +121,9 @@ def test_strip_restores_the_committed_state(tmp_path):
     shutil.copy(ref, work)
     nb = nbformat.read(str(work), as_version=4)
     nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}
-    for i, cell in enumerate(nb.cells):  # as a JupyterLab session saves it: every output, every count
+    nb.metadata["language_info"]["version"] = "3.12.9"  # another kernel's Python
+    for i, cell in enumerate(nb.cells):  # as a JupyterLab session saves it: every output, every count, new ids
+        cell.id = f"saved-{i}"
         if cell.cell_type == "code":
             cell.execution_count = i
             cell.outputs = [nbformat.v4.new_output("display_data", data={"image/png": "iVBORw0KGgo=", "text/plain": "x"}),
@@ -133,6 +135,7 @@ def test_strip_restores_the_committed_state(tmp_path):
     assert n == sum(c.source.startswith(batch.CHECK_MARK) for c in nbformat.read(str(ref), 4).cells if c.cell_type == "code")
     restored, original = nbformat.read(str(work), 4), nbformat.read(str(ref), 4)
     assert [c.get("outputs") for c in restored.cells] == [c.get("outputs") for c in original.cells]
+    assert work.read_text(encoding="utf-8") == ref.read_text(encoding="utf-8"), "byte for byte the committed file"
 
 
 # --------------------------------------------------------------- panels

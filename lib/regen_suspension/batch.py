@@ -388,8 +388,8 @@ def committed_state_problems(notebook) -> list[str]:
     return problems
 
 
-def _committed_outputs(notebook, reference=None) -> dict:
-    """{source of a checked cell: its outputs and count} in ``reference`` (default: git HEAD's ``notebook``)."""
+def _committed(notebook, reference=None):
+    """The committed notebook: ``reference``, else git HEAD's ``notebook``; None where there is none."""
     import subprocess
 
     import nbformat
@@ -403,26 +403,35 @@ def _committed_outputs(notebook, reference=None) -> dict:
             text = subprocess.run(["git", "-C", str(NOTEBOOK_DIR.parent), "show", f"HEAD:{rel.as_posix()}"],
                                   capture_output=True, text=True, check=True).stdout
         except (ValueError, OSError, subprocess.CalledProcessError):
-            return {}
-    nb = nbformat.reads(text, as_version=4)
-    return {c.source: (c.outputs, c.execution_count) for c in nb.cells
-            if c.cell_type == "code" and c.source.startswith(CHECK_MARK)}
+            return None
+    return nbformat.reads(text, as_version=4)
 
 
 def strip(notebook, reference=None) -> int:
     """Restore a notebook's committed state: no outputs but the checked cells' stored ones.
 
-    Keeps every edit to the sources. A checked cell whose source matches the committed one (in git
-    HEAD, or in the ``reference`` notebook file) gets the committed outputs back; an edited checked
-    cell is emptied (``--refresh-checked`` re-creates it). Returns the number of checked cells restored.
+    Keeps every edit to the sources. The notebook's metadata (JupyterLab rewrites ``language_info``
+    and adds widget state) and the id of every cell whose source is unchanged come back from the
+    committed notebook (in git HEAD, or the ``reference`` notebook file); a checked cell whose source
+    matches gets the committed outputs back; an edited checked cell is emptied (``--refresh-checked``
+    re-creates it). Returns the number of checked cells restored.
     """
     import nbformat
 
-    stored = _committed_outputs(notebook, reference)
+    committed = _committed(notebook, reference)
     nb = nbformat.read(str(notebook), as_version=4)
     nb.metadata.pop("widgets", None)
+    ids, stored = {}, {}
+    if committed is not None:
+        nb.metadata = committed.metadata
+        for c in committed.cells:
+            ids.setdefault((c.cell_type, c.source), c.get("id"))
+            if c.cell_type == "code" and c.source.startswith(CHECK_MARK):
+                stored[c.source] = (c.outputs, c.execution_count)
     n = 0
     for cell in nb.cells:
+        if ids.get((cell.cell_type, cell.source)):
+            cell.id = ids[(cell.cell_type, cell.source)]
         if cell.cell_type != "code":
             continue
         cell.outputs, cell.execution_count = [], None
