@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: run test bench lab strip venv clean sweep
+.PHONY: run test test-fast bench lab strip venv clean sweep
 
 $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,10 @@ strip: $(STAMP)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest
+
+# the fast tier for day-to-day work: everything but the tests marked slow (notebooks, batch, browser)
+test-fast: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest -m "not slow"
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m regen_suspension.bench --out $(OUT)/bench.json
