@@ -6,8 +6,16 @@ import regen_suspension as rs
 
 
 def test_public_api_is_explicit():
-    for name in rs.__all__:
-        assert hasattr(rs, name), name
+    import inspect
+
+    listed = rs.__all__
+    assert len(listed) == len(set(listed)), "a name listed twice"
+    assert all(hasattr(rs, n) for n in listed)
+    # every function and class the package's top level offers is listed: nothing public by accident
+    public = {n for n, v in vars(rs).items() if not n.startswith("_") and (inspect.isfunction(v) or inspect.isclass(v))}
+    assert public <= set(listed), sorted(public - set(listed))
+    # and every listed callable says what it does
+    assert [n for n in listed if callable(getattr(rs, n)) and not inspect.getdoc(getattr(rs, n))] == []
 
 
 def test_run_is_time_indexed_and_documented(city):

@@ -1,29 +1,28 @@
 """The main job as a reader meets it: ``make run``'s outputs, and what every notebook parameter does.
 
-One batch run of the four chapter notebooks (``regen_suspension.batch``, as ``make run`` does it)
-into a temporary folder is shared by the tests of this module:
+The chapter notebooks run in full once per session, under nbval (``tests/conftest.py`` keeps that
+run as ``make run`` writes it); run alone, this module makes one batch run instead. Its tests:
 
-* every HTML export shows every figure its notebook saved, plus a static snapshot per slider panel;
+* every HTML export shows every figure its notebook saved, plus a static snapshot per slider panel,
+  fetches nothing from the network and names no staging folder;
 * the figures are 150 dpi PNGs, one set (no stale or duplicate figures), and every table lands;
-* each parameter of each notebook changes at least one of that notebook's outputs
-  (:func:`regen_suspension.batch.first_effect`, cell by cell against the batch run), and a rerun
-  with the defaults changes none (the comparison is deterministic, so a change means something).
+* each parameter of each notebook changes what it must, in the direction physics says
+  (:data:`EFFECTS`, on the headline numbers, all variants of a notebook in one kernel), and a
+  rerun with the defaults changes nothing; the parameters that act after the headline cell
+  (:data:`LATE`) change first a cell that uses them (:func:`regen_suspension.batch.first_effect`).
 """
 import concurrent.futures as cf
+import copy
 import json
 import multiprocessing
 import re
 from pathlib import Path
 
+import nbformat
 import pytest
 
 from regen_suspension import batch
 
-# a value for every parameter that differs from the default and stays in range
-VARIANTS = {"speed_kmh": 70.0, "re_ohm": 120.0, "flux_density_t": 1.1, "road_factor": 2.0, "seed": 7,
-            "stand_in": "single_slope",
-            "figure_formats": "png,svg", "damper": "continuous_symmetric", "metrics_path": "__METRICS__",
-            "grid_size": "full", "vehicle": "city_bus", "seat_fraction": 0.3}
 COMPARED = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary")
 TABLES = {"02_regenerative_damper": {"generator_report.csv", "inductance_study.csv", "inductance_road_effect.csv"},
           "03_ride_and_tire_loads": {"ride_speed_sweep.csv", "ride_at_speed.csv", "sine_sweep_conventional.csv"},
@@ -37,6 +36,11 @@ TABLES = {"02_regenerative_damper": {"generator_report.csv", "inductance_study.c
 
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
+    from conftest import chapter_outputs
+
+    kept = chapter_outputs(batch.CHAPTERS)  # nbval's run of this session
+    if kept is not None:
+        return kept
     out = tmp_path_factory.mktemp("runs")
     rc = batch.main(["--out", str(out)])
     assert rc == 0
@@ -58,6 +62,9 @@ def test_html_shows_every_figure_and_a_snapshot_of_every_panel(made, name):
     assert panel_images >= 2 * snapshots
     assert html.count("<img") == len(pngs) + panel_images, "one inline image per saved figure, the panels' snapshots"
     assert "Error displaying widget" not in html and "Traceback" not in html
+    # self-contained, and every path it shows is where the file is, not the staging folder
+    assert not re.findall(r"""<(?:script|link)[^>]+(?:src|href)=["']https?://""", html), "fetches from the network"
+    assert ".staging" not in html
     # the comparison table says where it stands: at the thesis's parameters, whatever the notebook's
     text = html.replace("&#x27;", "'").replace("&#39;", "'")
     if name in COMPARED:
@@ -104,30 +111,139 @@ def _effect(args):
     return batch.first_effect(*args)
 
 
-def test_every_parameter_changes_an_output_of_its_notebook(made, tmp_path):
-    jobs = {}
-    # the notebooks whose parameters act late go first, so the pool's last job is a short one
-    for name in sorted(batch.CHAPTERS, key=("03_ride_and_tire_loads", "06_design_space", "05_feasibility_summary",
-                                            "07_vehicle_models", "04_energy_regeneration",
-                                            "02_regenerative_damper").index):
-        nb = batch.NOTEBOOK_DIR / f"{name}.ipynb"
-        params = set(batch.notebook_parameters(nb)) - {"out_dir"}  # out_dir: the tests above
-        assert params <= set(VARIANTS), f"{name}: a parameter without a test value"
-        for p in params:
-            value = str(tmp_path / name / "metrics.json") if p == "metrics_path" else VARIANTS[p]
-            jobs[(name, p)] = (nb, p, value, made / f"{name}.ipynb", tmp_path / name / p,
-                               made / ".staging" / name)
-    # the control: the defaults again change nothing, so every change below is the parameter's
-    jobs[("02_regenerative_damper", "control")] = (batch.NOTEBOOK_DIR / "02_regenerative_damper.ipynb", "speed_kmh", 50.0,
-                                                   made / "02_regenerative_damper.ipynb", tmp_path / "control",
-                                                   made / ".staging" / "02_regenerative_damper")
+def _grows(key, low):
+    return lambda d, v: v[key] / d[key] - 1.0 > low
+
+
+def _ratio(key, low, high):
+    return lambda d, v: low < v[key] / d[key] < high
+
+
+def _moves(key, low, high=float("inf")):
+    return lambda d, v: low < abs(v[key] / d[key] - 1.0) < high
+
+
+HARVEST = {"07_vehicle_models": "city_total_energy_wh_per_km"}  # the others: city_mean_pob_w
+
+#: parameter -> (value, what must happen to the headline numbers, check(defaults, variant)); a
+#: (parameter, notebook) key overrides it for one notebook
+EFFECTS = {
+    "speed_kmh": (70.0, "the city RMS acceleration rises by more than 5 %: the road's velocity input grows "
+                        "with speed (thesis Fig. 3.x: 0.35 m/s^2 at 10 km/h, 1.45 at 80)", _grows("city_rms_acc_mps2", 0.05)),
+    "road_factor": (2.0, "twice the PSD: sqrt(2) = 1.41 times the RMS acceleration for a linear system; the "
+                         "dampers' nonlinear laws may bend it, but not out of 1.2-1.6", _ratio("city_rms_acc_mps2", 1.2, 1.6)),
+    "flux_density_t": (1.1, "k ~ B: the battery's power moves by more than 1 %", None),
+    ("flux_density_t", "02_regenerative_damper"): (1.1, "the charging threshold E_ch/k grows as 1/B: x 1.37/1.1",
+                                                   lambda d, v: abs(v["charging_threshold_mps"] / d["charging_threshold_mps"]
+                                                                    - 1.37 / 1.1) < 1e-12),
+    # over the road's 1000 m at 50 km/h the quarter car's RMS scatters by 0.8 % over 9 seeds (std, measured)
+    "seed": (7, "another realisation of the same PSD: the city RMS acceleration moves, by less than 5 %",
+             _moves("city_rms_acc_mps2", 1e-4, 0.05)),
+    # 07's headline runs are 30 s long (not the road's 1000 m): over 9 seeds its seat RMS scatters by
+    # 3.4 % (std, measured), a difference of two seeds by 4.8 %; 15 % is three of those
+    ("seed", "07_vehicle_models"): (7, "another realisation of the same PSD: the seat's RMS acceleration moves, "
+                                       "by less than 15 %", _moves("city_rms_acc_mps2", 1e-4, 0.15)),
+    "stand_in": ("single_slope", "another road: the city RMS acceleration moves by more than 1 %",
+                 _moves("city_rms_acc_mps2", 0.01)),
+    "damper": ("continuous_symmetric", "another damper: its name and the city DLC change",
+               lambda d, v: v["damper"] != d["damper"] and abs(v[_dlc(v)] / d[_dlc(d)] - 1.0) > 0.005),
+    "vehicle": ("city_bus", "the bus (10 t, 8 generators per wheel) harvests several times the car",
+                _ratio("city_total_energy_wh_per_km", 2.0, float("inf"))),
+    "seat_fraction": (0.3, "the seat moves: its Wk changes, the harvest not by a bit (the seat does not act on the car)",
+                      lambda d, v: abs(v["city_seat_wk_rms_mps2"] / d["city_seat_wk_rms_mps2"] - 1.0) > 0.005
+                      and v["city_total_energy_wh_per_km"] == d["city_total_energy_wh_per_km"]),
+    ("re_ohm", "06_design_space"): (120.0, "the fixed-Re design's harvest moves by more than 1 %",
+                                    _moves("city_mean_pob_w", 0.01)),
+    "figure_formats": ("png,svg", "the notebook's figure set writes SVG as well", None),
+}
+#: parameters that act after the headline cell: the first cell they change must use them
+LATE = {("re_ohm", n): 120.0 for n in ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration",
+                                       "05_feasibility_summary", "07_vehicle_models")} | {("grid_size", "06_design_space"): "full"}
+
+
+def _dlc(h):
+    return "city_max_dlc" if "city_max_dlc" in h else "city_dlc"
+
+
+def _effect_of(name, param):
+    value, why, check = EFFECTS.get((param, name), EFFECTS.get(param, (None, None, None)))
+    if param == "flux_density_t" and check is None:
+        check = _moves(HARVEST.get(name, "city_mean_pob_w"), 0.01)
+    if param == "figure_formats":
+        check = lambda d, v: d["_formats"] == ["png"] and v["_formats"] == ["png", "svg"]  # noqa: E731
+    return value, why, check
+
+
+def _headline_runs(args):
+    """{label: headline numbers} of one notebook for each set of parameters, all in one kernel.
+
+    Each run executes the parameters cell with the changes applied (as papermill injects them),
+    then every cell up to the one tagged ``metrics``, which writes the headline numbers to
+    ``metrics_path``; a probe then reads the notebook's figure formats and output folder.
+    """
+    import nbformat
+    from nbclient import NotebookClient
+
+    name, variants, folder = args
+    nb = nbformat.read(str(batch.NOTEBOOK_DIR / f"{name}.ipynb"), as_version=4)
+    tags = [c.metadata.get("tags", []) for c in nb.cells]
+    first = next(i for i, t in enumerate(tags) if "parameters" in t)
+    last = next(i for i, t in enumerate(tags) if "metrics" in t)
+    out = {}
+    # nbclient writes each executed cell into its notebook at the index given: a copy of its own
+    client = NotebookClient(copy.deepcopy(nb), kernel_name="python3", timeout=600,
+                            resources={"metadata": {"path": str(batch.NOTEBOOK_DIR)}})
+    with client.setup_kernel():
+        for label, changes in variants.items():
+            d = Path(folder) / label
+            values = {"out_dir": str(d), "metrics_path": str(d / "metrics.json"), **changes}
+            batch.validate(batch.NOTEBOOK_DIR / f"{name}.ipynb", values)
+            cells = [nbformat.v4.new_code_cell(nb.cells[first].source + "\n" +
+                                               "\n".join(f"{k} = {v!r}" for k, v in values.items()))]
+            cells += [copy.deepcopy(c) for c in nb.cells[first + 1:last + 1] if c.cell_type == "code"]
+            cells.append(nbformat.v4.new_code_cell("import json as _j\nprint(_j.dumps({'_formats': list(figs.formats), "
+                                                   "'_out': str(OUT)}))"))
+            for i, cell in enumerate(cells):
+                client.execute_cell(cell, i)
+            probe = json.loads(cells[-1].outputs[-1]["text"].strip().splitlines()[-1])
+            out[label] = json.loads((d / "metrics.json").read_text()) | probe
+    return name, out
+
+
+def test_every_parameter_does_what_it_must_in_its_notebook(made, tmp_path):
+    runs, late = {}, {}
+    for name in batch.CHAPTERS:
+        params = set(batch.notebook_parameters(batch.NOTEBOOK_DIR / f"{name}.ipynb"))
+        # out_dir and metrics_path: every run below sets both and reads what they name
+        todo = params - {"out_dir", "metrics_path"}
+        variants = {"defaults": {}, "defaults again": {}}
+        for p in sorted(todo):
+            if (p, name) in LATE:
+                late[(name, p)] = (batch.NOTEBOOK_DIR / f"{name}.ipynb", p, LATE[(p, name)], made / f"{name}.ipynb",
+                                   tmp_path / "late" / name / p, made)
+                continue
+            value, why, check = _effect_of(name, p)
+            assert check is not None, f"{name}: parameter {p} has no stated effect"
+            variants[p] = {p: value}
+        runs[name] = (name, variants, tmp_path / name)
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:  # one kernel per core
-        results = dict(zip(jobs, pool.map(_effect, jobs.values(), chunksize=1)))
-    assert results.pop(("02_regenerative_damper", "control")) is None, "a rerun with the defaults changed an output"
-    idle = sorted(k for k, v in results.items() if v is None)
-    assert not idle, f"parameters that change no output: {idle}"
-    assert all(re.match(r"cell \d+ ", v) for v in results.values())
-    for name in batch.CHAPTERS:  # metrics_path: the notebook wrote its headline numbers there
-        written = json.loads((tmp_path / name / "metrics.json").read_text())
-        assert written["city_rms_acc_mps2"] > 0 and written["speed_kmh"] == 50.0, name
+        late_done = {k: pool.submit(_effect, v) for k, v in late.items()}
+        heads = dict(pool.map(_headline_runs, runs.values(), chunksize=1))
+        late_done = {k: f.result() for k, f in late_done.items()}
+    failures = []
+    for name, h in heads.items():
+        assert all(Path(v["_out"]).name == label for label, v in h.items()), "out_dir: the notebook writes where it is told"
+        d = {k: v for k, v in h.pop("defaults").items() if k != "_out"}
+        again = {k: v for k, v in h.pop("defaults again").items() if k != "_out"}
+        assert again == d, f"{name}: a rerun with the defaults changed a headline number"
+        for p, v in h.items():
+            value, why, check = _effect_of(name, p)
+            if not check(d, v):
+                failures.append(f"{name}: {p} = {value!r} should do this: {why}; defaults {d}, with it {v}")
+    for (name, p), msg in late_done.items():
+        nb = nbformat.read(str(batch.NOTEBOOK_DIR / f"{name}.ipynb"), as_version=4)
+        cell = int(re.match(r"cell (\d+) ", msg or "cell -1 ").group(1)) if msg else None
+        if cell is None or p not in nb.cells[cell].source:
+            failures.append(f"{name}: {p} should first change a cell that uses it; got {msg!r}")
+    assert not failures, "\n".join(failures)

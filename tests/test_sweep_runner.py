@@ -71,6 +71,7 @@ def test_a_chapter_spec_is_checked_against_the_notebooks_ranges(tmp_path):
         sweep.load_spec(spec)
 
 
+@pytest.mark.slow  # starts notebook kernels
 def test_failures_are_recorded_the_others_finish_and_a_rerun_runs_only_what_failed(tmp_path):
     spec = _spec(tmp_path, parameters={"x": [1.0, 2.0]}, rows=[{"x": 3.0, "fail": True}], workers=2)
     r = _cli(spec)
@@ -91,6 +92,7 @@ def test_failures_are_recorded_the_others_finish_and_a_rerun_runs_only_what_fail
     assert dict(zip(res2["case_id"][:2], res2["pid"][:2])) == pids, "finished cases were not run again"
 
 
+@pytest.mark.slow  # starts notebook kernels
 def test_a_changed_notebook_runs_again(tmp_path):
     nb = tmp_path / "probe.ipynb"
     nb.write_bytes(PROBE.read_bytes())
@@ -105,6 +107,7 @@ def test_a_changed_notebook_runs_again(tmp_path):
     assert pd.read_csv(tmp_path / "out" / "results.csv")["case_id"][0] != first
 
 
+@pytest.mark.slow  # starts notebook kernels
 def test_killed_sweep_resumes_without_losing_or_repeating_a_case(tmp_path):
     spec = _spec(tmp_path, parameters={"x": [1.0, 2.0, 3.0, 4.0], "sleep_s": [2.0]}, workers=1)
     proc = subprocess.Popen([sys.executable, "-m", "regen_suspension.sweep", "--no-progress", str(spec)],
@@ -145,6 +148,7 @@ def _flaky_kernel(tmp_path, failures: int) -> dict:
     return dict(os.environ, JUPYTER_PATH=str(tmp_path / "jupyter"))
 
 
+@pytest.mark.slow  # starts notebook kernels
 def test_kernel_start_failures_are_retried_twice(tmp_path):
     env = _flaky_kernel(tmp_path, failures=2)
     spec = _spec(tmp_path, parameters={"x": [5.0]}, kernel="flaky")
@@ -154,6 +158,7 @@ def test_kernel_start_failures_are_retried_twice(tmp_path):
     assert res.loc[0, "status"] == "ok" and res.loc[0, "attempts"] == 3 and res.loc[0, "y"] == 25.0
 
 
+@pytest.mark.slow  # starts notebook kernels
 def test_a_kernel_that_never_starts_fails_after_two_retries(tmp_path):
     env = _flaky_kernel(tmp_path, failures=10)
     spec = _spec(tmp_path, parameters={"x": [5.0]}, kernel="flaky")
@@ -164,12 +169,14 @@ def test_a_kernel_that_never_starts_fails_after_two_retries(tmp_path):
     assert int((tmp_path / "starts").read_text()) == 3
 
 
+@pytest.mark.slow  # starts notebook kernels
 def test_a_cell_error_is_not_retried(tmp_path):
     spec = _spec(tmp_path, rows=[{"x": 1.0, "fail": True}])
     assert _cli(spec).returncode == 1
     assert pd.read_csv(tmp_path / "out" / "results.csv").loc[0, "attempts"] == 1
 
 
+@pytest.mark.slow  # starts notebook kernels
 def test_the_chapter_4_spec_reproduces_the_notebooks_efficiency_curves(tmp_path):
     spec = sweep.load_spec(NOTEBOOK_DIR / "sweeps" / "ch4_efficiency.yaml")
     assert len(spec.cases) == 8 * 2 * 2  # speeds x road factors x laws, every one checked against the notebook

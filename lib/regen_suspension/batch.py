@@ -37,7 +37,7 @@ import sys
 import time
 from pathlib import Path
 
-from .paths import notebook_dir
+from .paths import check_formats, notebook_dir
 
 NOTEBOOK_DIR = notebook_dir()
 CHAPTERS = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary",
@@ -85,7 +85,6 @@ def _check_speed(v):
 
 def _check_formats(v):
     from .parameters import ParameterError
-    from .paths import check_formats
 
     try:
         check_formats(v)
@@ -173,11 +172,13 @@ def validate(notebook, parameters: dict) -> dict:
 # ------------------------------------------------------------ execution
 
 
-def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bool = True):
+def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bool = True, moved=None):
     """Validate, then run ``notebook`` with papermill into ``output``; returns the executed path.
 
     The HTML export is written next to the executed notebook, also when a cell fails (papermill's
-    error is re-raised after it).
+    error is re-raised after it). ``moved = (staging, final)``: the notebook wrote into the folder
+    ``staging``, whose files will be moved to ``final``; every path the notebook shows is given
+    as where the file will be.
     """
     import papermill as pm
 
@@ -188,24 +189,39 @@ def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bo
         pm.execute_notebook(str(notebook), str(out), parameters=params, kernel_name="python3",
                             cwd=str(cwd or Path(notebook).parent), progress_bar=False)
     finally:
+        if moved and out.is_file():
+            out.write_text(out.read_text(encoding="utf-8").replace(str(moved[0]), str(moved[1])), encoding="utf-8")
         if html and out.is_file():
             export_html(out)
     return out
 
 
+#: the lab template without its scripts from CDNs (see :func:`export_html`)
+OFFLINE_TEMPLATE = """{%- extends 'index.html.j2' -%}
+{%- block html_head_js_requirejs -%}{%- endblock html_head_js_requirejs -%}
+{%- block html_head_js_mathjax -%}{%- endblock html_head_js_mathjax -%}
+{%- block html_head_js_mermaidjs -%}{%- endblock html_head_js_mermaidjs -%}
+"""
+
+
 def export_html(executed) -> Path:
     """HTML export of an executed notebook, next to it.
 
-    The saved widget state is left out: with it the export would draw the slider panels with
-    JavaScript fetched from a CDN, which a reader offline never sees. Without it every panel falls
-    back to its static snapshot (an ``<img>`` with a line saying the sliders are live in JupyterLab).
+    Self-contained: nothing is fetched from the network. The saved widget state is left out (with
+    it the export would draw the slider panels with JavaScript from a CDN); every panel falls back
+    to its static snapshot (an ``<img>`` with a line saying the sliders are live in JupyterLab). The
+    lab template's require.js, MathJax and mermaid scripts, all loaded from CDNs, are left out too:
+    the notebooks' markdown has no LaTeX (the figures' math is drawn by matplotlib).
     """
+    import jinja2
     import nbformat
     from nbconvert import HTMLExporter
 
     nb = nbformat.read(str(executed), as_version=4)
     nb.metadata.pop("widgets", None)
-    body, _ = HTMLExporter().from_notebook_node(nb)
+    exporter = HTMLExporter(template_name="lab", template_file="offline.html.j2",
+                            extra_loaders=[jinja2.DictLoader({"offline.html.j2": OFFLINE_TEMPLATE})])
+    body, _ = exporter.from_notebook_node(nb)
     path = Path(executed).with_suffix(".html")
     path.write_text(body, encoding="utf-8")
     return path
@@ -244,7 +260,8 @@ def run_chapter(name: str, out: Path, params: dict) -> tuple[bool, str]:
     stage.mkdir(parents=True)
     t = time.perf_counter()
     try:
-        execute(NOTEBOOK_DIR / f"{name}.ipynb", out / f"{name}.ipynb", {**params, "out_dir": str(stage)})
+        execute(NOTEBOOK_DIR / f"{name}.ipynb", out / f"{name}.ipynb", {**params, "out_dir": str(stage)},
+                moved=(stage, out))
     except Exception as exc:  # the executed notebook and its HTML keep the traceback; no partial figures
         shutil.rmtree(stage, ignore_errors=True)
         first = str(exc).strip().splitlines()
@@ -326,41 +343,48 @@ def first_effect(notebook, name: str, value, baseline, out_dir, baseline_out_dir
 
     Runs the notebook cell by cell (parameters injected as papermill does, ``out_dir`` set to
     ``out_dir``) and compares each cell's outputs with the executed ``baseline`` notebook (run with
-    the default parameters and ``out_dir = baseline_out_dir``); stops at the first difference, or
-    at the first figure file of a format the defaults do not write. Returns a one-line description of the change, or None when no
-    output changed: then the parameter does nothing in this notebook.
+    the default parameters and ``out_dir = baseline_out_dir``); papermill's injected-parameters
+    cells are run but not compared, so a baseline with or without one serves. Stops at the first
+    difference, or at the first figure file of a format the defaults do not write. Returns a
+    one-line description naming the cell by its index in ``notebook``, or None when no output
+    changed: then the parameter does nothing in this notebook.
     """
     import nbformat
     from nbclient import NotebookClient
-    from papermill.parameterize import parameterize_notebook
-
-    params = validate(notebook, {name: value, "out_dir": str(out_dir)})
-    base = nbformat.read(str(baseline), as_version=4)
     from papermill.execute import prepare_notebook_metadata
     from papermill.iorw import load_notebook_node
+    from papermill.parameterize import parameterize_notebook
 
+    def injected(cell):
+        return "injected-parameters" in cell.metadata.get("tags", [])
+
+    params = validate(notebook, {name: value, "out_dir": str(out_dir)})
+    base = [c for c in nbformat.read(str(baseline), as_version=4).cells if not injected(c)]
     src = load_notebook_node(str(notebook))  # as papermill reads it (every cell gets a tag list)
     nb = parameterize_notebook(src, params, kernel_name="python3")
     prepare_notebook_metadata(nb, str(notebook), str(Path(out_dir) / Path(notebook).name))
-    if len(nb.cells) != len(base.cells):
-        raise ValueError(f"{baseline}: {len(base.cells)} cells, but {notebook} with parameters has {len(nb.cells)}")
-    from .paths import check_formats
-
+    if sum(not injected(c) for c in nb.cells) != len(base):
+        raise ValueError(f"{baseline}: {len(base)} cells, but {notebook} has {sum(not injected(c) for c in nb.cells)}")
     fig_dir = Path(out_dir) / "figures"
     defaults = notebook_parameters(notebook)  # the baseline ran with the notebook's default formats
     base_ext = {f".{f}" for f in check_formats(defaults.get("figure_formats", "png"))}
     client = NotebookClient(nb, kernel_name="python3", timeout=600, allow_errors=True,
                             resources={"metadata": {"path": str(Path(notebook).parent)}})
+    refs = iter(enumerate(base))
     with client.setup_kernel():
-        for i, (cell, ref) in enumerate(zip(nb.cells, base.cells)):
+        for i, cell in enumerate(nb.cells):
+            if injected(cell):
+                client.execute_cell(cell, i)
+                continue
+            k, ref = next(refs)
             if cell.cell_type != "code":
                 continue
             client.execute_cell(cell, i)
             if _signature(cell, out_dir) != _signature(ref, baseline_out_dir):
-                return f"cell {i} ({cell.source.splitlines()[0][:60]!r}) changes"
+                return f"cell {k} ({cell.source.splitlines()[0][:60]!r}) changes"
             new_ext = {p.suffix for p in fig_dir.glob("*")} - base_ext if fig_dir.is_dir() else set()
             if new_ext:
-                return f"cell {i} writes {', '.join(sorted(new_ext))} figures"
+                return f"cell {k} writes {', '.join(sorted(new_ext))} figures"
     return None
 
 
