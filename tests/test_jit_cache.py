@@ -51,10 +51,8 @@ def _probe(tree: Path, damper: str, env: dict, sweeps: bool = True) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-@pytest.fixture(scope="module")
-def tree(tmp_path_factory):
-    """A copy of the package and the data, without any compiled files of its own."""
-    root = tmp_path_factory.mktemp("edited")
+def _copy(root: Path) -> Path:
+    """A copy of the package and the data under ``root``, without any compiled files of its own."""
     shutil.copytree(PACKAGE, root / "lib" / PACKAGE.name, ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(paths.data_dir(), root / "data")
     return root
@@ -68,32 +66,40 @@ def test_the_locator_claims_the_package_and_nothing_else():
     assert jit_cache.KeyedLocator.from_function(json.dumps, json.__file__) is None
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("what", list(EDITS))
-def test_an_edit_of_the_physics_is_computed_by_the_next_process(tree, tmp_path, what):
+def _edit_and_probe(what: str, root: Path) -> dict:
+    """The unedited copy's numbers, the edited copy's compiled ones and the same source interpreted."""
     name, line, edited, damper = EDITS[what]
+    tree = _copy(root / "tree")
     source = tree / "lib" / PACKAGE.name / name
     text = source.read_text()
     assert text.count(line) == 1, f"the probe's line is no longer in {name}: update EDITS"
     # the compiled root holds what this process compiled for the unedited source (copied there)
-    root = tmp_path / "compiled"
-    shutil.copytree(jit_cache.compiled_dir(), root / jit_cache.CODE_KEY)
-    env = {"REGEN_COMPILED_DIR": str(root), "REGEN_CACHE_DIR": str(tmp_path / "results")}
+    compiled = root / "compiled"
+    shutil.copytree(jit_cache.compiled_dir(), compiled / jit_cache.CODE_KEY)
+    env = {"REGEN_COMPILED_DIR": str(compiled), "REGEN_CACHE_DIR": str(root / "results")}
     before = _probe(tree, damper, env)
-    assert before["code_key"] == jit_cache.CODE_KEY, "an unedited copy has this package's key"
-    assert before["cache_path"] == str(root / jit_cache.CODE_KEY)
     source.write_text(text.replace(line, edited))
-    try:
-        after = _probe(tree, damper, env)
-        interpreted = _probe(tree, damper, env | {"NUMBA_DISABLE_JIT": "1"}, sweeps=False)
-    finally:
-        source.write_text(text)
-    assert after["code_key"] != before["code_key"] and after["source_key"] != before["source_key"]
-    assert after["cache_path"] == str(root / after["code_key"]), "a new folder for the new source"
-    for k in ("peak_force_n", "rms_acc_mps2"):
-        # the edit doubles a force: the result must move by far more than 1 %
-        assert abs(after[k] / before[k] - 1.0) > 0.01, (what, k, before[k], after[k])
-        # compiled against interpreted arithmetic of the same source (libm, operation order): 1e-9
-        assert after[k] == pytest.approx(interpreted[k], rel=1e-9), (what, k)
-    # the results cache files the edited physics under the edited key, never the old numbers
-    assert after["sweep_cached"] == after["sweep_fresh"] != before["sweep_fresh"]
+    after = _probe(tree, damper, env)
+    interpreted = _probe(tree, damper, env | {"NUMBA_DISABLE_JIT": "1"}, sweeps=False)
+    return {"before": before, "after": after, "interpreted": interpreted, "compiled": str(compiled)}
+
+
+@pytest.mark.slow
+def test_an_edit_of_the_physics_is_computed_by_the_next_process(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(len(EDITS)) as pool:  # each edit compiles afresh: the three at once
+        found = dict(zip(EDITS, pool.map(lambda w: _edit_and_probe(w, tmp_path / w.replace(" ", "_")), EDITS)))
+    for what, r in found.items():
+        before, after, interpreted = r["before"], r["after"], r["interpreted"]
+        assert before["code_key"] == jit_cache.CODE_KEY, "an unedited copy has this package's key"
+        assert before["cache_path"] == str(Path(r["compiled"]) / jit_cache.CODE_KEY)
+        assert after["code_key"] != before["code_key"] and after["source_key"] != before["source_key"], what
+        assert after["cache_path"] == str(Path(r["compiled"]) / after["code_key"]), "a new folder for the new source"
+        for k in ("peak_force_n", "rms_acc_mps2"):
+            # the edit doubles a force: the result must move by far more than 1 %
+            assert abs(after[k] / before[k] - 1.0) > 0.01, (what, k, before[k], after[k])
+            # compiled against interpreted arithmetic of the same source (libm, operation order): 1e-9
+            assert after[k] == pytest.approx(interpreted[k], rel=1e-9), (what, k)
+        # the results cache files the edited physics under the edited key, never the old numbers
+        assert after["sweep_cached"] == after["sweep_fresh"] != before["sweep_fresh"], what
