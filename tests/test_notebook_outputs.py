@@ -192,6 +192,7 @@ def _headline_runs(args):
     out = {}
     # nbclient writes each executed cell into its notebook at the index given: a copy of its own
     client = NotebookClient(copy.deepcopy(nb), kernel_name="python3", timeout=600,
+                            kernel_manager_class=batch.IPCKernelManager,
                             resources={"metadata": {"path": str(batch.NOTEBOOK_DIR)}})
     with client.setup_kernel():
         for label, changes in variants.items():

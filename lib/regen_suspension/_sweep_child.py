@@ -62,6 +62,18 @@ def compute_s(executed: Path):
 
 def main(job_file: str) -> int:
     import papermill as pm
+    from jupyter_client.manager import KernelManager
+
+    class IPCKernelManager(KernelManager):  # as regen_suspension.batch's (this script cannot import the package)
+        def __init__(self, **kwargs):
+            kwargs.setdefault("transport", "ipc")
+            super().__init__(**kwargs)
+            if self.transport == "ipc":  # sockets of its own: kernels started at once must not share "kernel-ipc"
+                from jupyter_core.paths import jupyter_runtime_dir
+                import uuid
+
+                os.makedirs(jupyter_runtime_dir(), exist_ok=True)
+                self.ip = os.path.join(jupyter_runtime_dir(), f"kernel-{uuid.uuid4().hex}-ipc")
 
     job = json.loads(Path(job_file).read_text())
     folder = Path(job["folder"])
@@ -75,7 +87,8 @@ def main(job_file: str) -> int:
     result, code = {"status": "ok", "error": ""}, 0
     try:  # papermill runs the kernel in cwd (it changes this process's directory: one case per process)
         pm.execute_notebook(str(source), str(partial), parameters=params, kernel_name=job["kernel"],
-                            cwd=str(notebook.parent), progress_bar=False, execution_timeout=job["timeout_s"])
+                            cwd=str(notebook.parent), progress_bar=False, execution_timeout=job["timeout_s"],
+                            kernel_manager_class=IPCKernelManager)
     except pm.PapermillExecutionError as exc:  # a cell of the notebook raised: final
         result, code = {"status": "failed", "error": f"cell {exc.exec_count}: {exc.ename}: {exc.evalue}"[:2000]}, 1
     except Exception as exc:  # noqa: BLE001 - classified: did the kernel start at all?

@@ -35,7 +35,11 @@ import os
 import shutil
 import sys
 import time
+import uuid
 from pathlib import Path
+
+from jupyter_client.manager import KernelManager
+from jupyter_core.paths import jupyter_runtime_dir
 
 from .paths import check_formats, notebook_dir
 
@@ -172,6 +176,21 @@ def validate(notebook, parameters: dict) -> dict:
 # ------------------------------------------------------------ execution
 
 
+class IPCKernelManager(KernelManager):
+    """A local kernel over IPC sockets (files in Jupyter's runtime folder) instead of plain-text TCP.
+
+    ipykernel warns at every start of a TCP kernel without encryption; a kernel on this machine
+    needs no network socket at all.
+    """
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("transport", "ipc")
+        super().__init__(**kwargs)
+        if self.transport == "ipc":  # sockets of its own: kernels started at once must not share "kernel-ipc"
+            os.makedirs(jupyter_runtime_dir(), exist_ok=True)
+            self.ip = os.path.join(jupyter_runtime_dir(), f"kernel-{uuid.uuid4().hex}-ipc")
+
+
 def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bool = True, moved=None):
     """Validate, then run ``notebook`` with papermill into ``output``; returns the executed path.
 
@@ -187,7 +206,8 @@ def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bo
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         pm.execute_notebook(str(notebook), str(out), parameters=params, kernel_name="python3",
-                            cwd=str(cwd or Path(notebook).parent), progress_bar=False)
+                            cwd=str(cwd or Path(notebook).parent), progress_bar=False,
+                            kernel_manager_class=IPCKernelManager)
     finally:
         if moved and out.is_file():
             out.write_text(out.read_text(encoding="utf-8").replace(str(moved[0]), str(moved[1])), encoding="utf-8")
@@ -369,6 +389,7 @@ def first_effect(notebook, name: str, value, baseline, out_dir, baseline_out_dir
     defaults = notebook_parameters(notebook)  # the baseline ran with the notebook's default formats
     base_ext = {f".{f}" for f in check_formats(defaults.get("figure_formats", "png"))}
     client = NotebookClient(nb, kernel_name="python3", timeout=600, allow_errors=True,
+                            kernel_manager_class=IPCKernelManager,
                             resources={"metadata": {"path": str(Path(notebook).parent)}})
     refs = iter(enumerate(base))
     with client.setup_kernel():
