@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import tempfile
 from importlib import metadata
 from pathlib import Path
 
@@ -78,8 +79,6 @@ def output_dir(out_dir: str | os.PathLike = "") -> Path:
 
 def writable_dir(path, what: str = "--out") -> Path:
     """``path`` created if needed and checked writable; a ValueError names ``what``, the path and the reason."""
-    import tempfile
-
     d = Path(path)
     try:
         d.mkdir(parents=True, exist_ok=True)
@@ -96,8 +95,6 @@ def notebook_dir() -> Path:
 
 def save_table(df, out_dir, name: str) -> Path:
     """Write ``df`` as ``out_dir/name.csv`` atomically (a reader never sees half a file)."""
-    import tempfile
-
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"{name}.csv"
@@ -180,8 +177,6 @@ def cached_pickle(path, compute, keep=lambda result: True):
 
 def write_atomic(path, data: str | bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
-    import tempfile
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

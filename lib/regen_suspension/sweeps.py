@@ -14,7 +14,7 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from .dampers import Damper, damper as damper_by_name, regenerative
+from .dampers import Damper, as_damper, damper as damper_by_name, regenerative
 from .metrics import road_metrics, sine_metrics
 from .parameters import ParameterError, check_positive
 from .roads import Road, SineRoad
@@ -32,10 +32,6 @@ def sine_duration_s(frequency_hz: float, min_duration_s: float = 20.0, window_s:
     period = 1.0 / frequency_hz
     periods = max(1, math.ceil(window_s / period))
     return max(min_duration_s, settle_s + periods * period)
-
-
-def _as_damper(d) -> Damper:
-    return damper_by_name(d) if isinstance(d, str) else d
 
 
 def sine_sweep(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None = None, *, vehicle=None,
@@ -63,7 +59,7 @@ def sine_sweep(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None 
     """
     freqs = np.atleast_1d(np.asarray(freqs_hz, float))
     if cache:
-        d = _as_damper(damper) if damper is not None else regenerative()
+        d = as_damper(damper) if damper is not None else regenerative()
         kw = dict(vehicle=vehicle, generator=generator, circuit=circuit, dt_s=dt_s, min_duration_s=min_duration_s,
                   errors=errors)
         return _through_cache("sine-sweep", (freqs, amplitude_m, d, sorted(kw.items())),
@@ -85,7 +81,7 @@ def sine_cases(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None 
     """
     from .simulation import DT_MAX_S
 
-    d = _as_damper(damper) if damper is not None else regenerative()
+    d = as_damper(damper) if damper is not None else regenerative()
     freqs = np.atleast_1d(np.asarray(freqs_hz, float))
     if freqs.size == 0:
         raise ParameterError("freqs_hz = []: give at least one frequency in Hz")
@@ -135,7 +131,7 @@ def speed_sweep(speeds_kmh, roads, dampers, *, vehicle=None, generator=None, cir
     dampers = [dampers] if isinstance(dampers, (Damper, str)) else list(dampers)
     speeds = [check_positive("speeds_kmh", s, "vehicle speed, km/h") for s in np.atleast_1d(speeds_kmh)]
     check_positive("record_dt_s", record_dt_s, "recording interval, s")
-    dampers = [_as_damper(dd) for dd in dampers]
+    dampers = [as_damper(dd) for dd in dampers]
     if cache:
         kw = dict(vehicle=vehicle, generator=generator, circuit=circuit, dt_s=dt_s, settle_s=settle_s,
                   record_dt_s=record_dt_s, errors=errors)
@@ -302,7 +298,6 @@ def _check_vehicle(out: dict, fields: dict) -> dict:
 
 def point_case(point: dict, record_dt_s: float = 1e-3):
     """The prepared case of one grid point (validated): a quarter-car Case or a vehicle's."""
-    from .dampers import damper as damper_by_name
     from .parameters import thesis_circuit, thesis_generator, thesis_vehicle
     from .roads import DEFAULT_STAND_IN, city_road, offroad_road
 
@@ -527,8 +522,8 @@ def headline_metrics(roads: dict, damper, speed_kmh: float, *, generator=None) -
     :data:`HEADLINE_RIDE`. The runs are the cases :func:`speed_sweep` runs, so the numbers equal the
     notebooks' speed sweeps at the same speed to the last bit.
     """
-    d = _as_damper(damper)
-    ref = _as_damper("conventional")
+    d = as_damper(damper)
+    ref = as_damper("conventional")
     table = speed_sweep([speed_kmh], list(roads.values()), [d] if d.name == "conventional" else [d, ref],
                         generator=generator)
     out = {"speed_kmh": float(speed_kmh), "damper": damper_label(d)}

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from .dampers import Damper, as_damper, regenerative
+from .dampers import as_damper, regenerative
 from .parameters import G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive
 from .simulation import Case
 
