@@ -206,7 +206,11 @@ def _headline_runs(args):
                                                    "'_out': str(OUT)}))"))
             for i, cell in enumerate(cells):
                 client.execute_cell(cell, i)
-            probe = json.loads(cells[-1].outputs[-1]["text"].strip().splitlines()[-1])
+            # the probe's own line on stdout (a cold run may add stderr streams, e.g. from a first compile)
+            text = "".join(o.get("text", "") for o in cells[-1].outputs if o.get("name") == "stdout")
+            lines = [ln for ln in text.splitlines() if ln.startswith("{")]
+            assert lines, f"{name}, {label}: the probe printed no line; its outputs: {cells[-1].outputs}"
+            probe = json.loads(lines[-1])
             out[label] = json.loads((d / "metrics.json").read_text()) | probe
     return name, out
 
