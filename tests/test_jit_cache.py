@@ -30,7 +30,7 @@ if {sweeps}:
     out["sweep_cached"] = float(rs.sine_sweep([1.5], 0.01, damper, cache=True).iloc[0]["peak_acc_mps2"])
     out["sweep_fresh"] = float(rs.sine_sweep([1.5], 0.01, damper).iloc[0]["peak_acc_mps2"])
 print(json.dumps(out | {{"code_key": jit_cache.CODE_KEY, "source_key": paths.source_key(),
-                  "cache_path": getattr(getattr(rs.simulation._run_batch, "_cache", None), "_cache_path", "")}}))
+                  "cache_path": getattr(getattr(rs.integrator.run_batch, "_cache", None), "_cache_path", "")}}))
 """
 
 #: (file, the line as it stands, the edited line, the damper the probe runs)
@@ -59,9 +59,11 @@ def _copy(root: Path) -> Path:
 
 
 def test_the_locator_claims_the_package_and_nothing_else():
-    from regen_suspension import simulation
+    from regen_suspension import integrator, unrolled
 
-    assert simulation._run_batch._cache._cache_path == str(jit_cache.compiled_dir())
+    assert integrator.run_batch._cache._cache_path == str(jit_cache.compiled_dir())
+    # the unrolled loops, written outside the package into the keyed folder, are claimed too
+    assert unrolled.batches()[(1, 1)]._cache._cache_path == str(jit_cache.compiled_dir())
     assert jit_cache.compiled_dir().name == jit_cache.CODE_KEY
     assert jit_cache.KeyedLocator.from_function(json.dumps, json.__file__) is None
 

@@ -233,7 +233,7 @@ def test_sweep_keeps_finished_cases_when_one_fails():
 def test_balanced_batches_give_the_results_of_single_runs():
     # the cases of one batch are shared among the cores longest first (LPT); each case must come out
     # bit-identical to a run of its own, whatever worker ran it and whatever ran beside it
-    from regen_suspension.simulation import balance
+    from regen_suspension.integrator import balance
 
     order, bounds = balance([10, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1], 2)
     loads = [sum([10, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1][c] for c in order[bounds[w]:bounds[w + 1]]) for w in range(2)]
@@ -245,3 +245,24 @@ def test_balanced_batches_give_the_results_of_single_runs():
     for case, rec in zip(cases, together):
         (_, alone, _), = run_cases([case])
         assert np.array_equal(alone, rec)
+
+
+def test_the_integrator_holds_modes_in_its_own_state_not_in_the_parameters():
+    # a voltage-switched case holds a circuit mode at every located switch; the parameter rows it
+    # is given must come back unchanged (they are shared, read-only input)
+    from regen_suspension import integrator
+    from regen_suspension.simulation import prepare_case
+
+    case = prepare_case(rs.SineRoad(0.01, 1.5), rs.regenerative("continuous_asymmetric", "voltage_switched"), None, 4.0)
+    P = case.wheel_params.copy()
+    before = P.copy()
+    geo = case.geometry
+    out = np.empty(case.n_records * case.width)
+    none = np.empty(0)
+    status = integrator.run_one(P, np.ascontiguousarray(geo[:, :3]), case.inv_mass, case.n_body, case.dt_s,
+                                case.n_steps, none, none, case.sine, np.ascontiguousarray(geo[:, 3]), case.y0,
+                                case.rec_start, case.stride, out, case.width)
+    assert status == -1
+    modes = out.reshape(-1, case.width)[:, 11]
+    assert np.count_nonzero(np.diff(modes)) > 4  # the run did switch (and locate) several times
+    assert np.array_equal(P, before)

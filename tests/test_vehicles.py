@@ -1,5 +1,6 @@
 """Half car and full car against physics that cannot lie: decoupling, linear response, energy."""
 import math
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -428,12 +429,17 @@ def test_kernel_matches_solve_ivp_on_the_same_rhs(kind):
         f(0.0, np.zeros(3))
 
 
-def test_unrolled_kernels_are_the_generic_kernel_to_the_last_bit(city, monkeypatch):
-    # the committed _kernels.py is what its generator writes from the template
-    from regen_suspension import _kernelgen, _kernels, simulation
+def test_unrolled_kernels_are_the_generic_kernel_to_the_last_bit(city):
+    # the unrolled loops are written from the template into the keyed compiled folder, not the package
+    from regen_suspension import jit_cache, simulation, unrolled
 
-    assert Path(_kernels.__file__).read_text() == _kernelgen.source()
-    cases = lambda: [  # noqa: E731  (fresh cases: the kernel writes held modes into its own copies only)
+    kernels = unrolled.batches()
+    written = Path(sys.modules[unrolled.MODULE].__file__)
+    assert written.parent == jit_cache.cache_folder() and jit_cache.CODE_KEY in written.parts
+    assert written.read_text() == unrolled.source()
+    assert not list(jit_cache.PACKAGE_DIR.rglob("*unrolled_kernels*"))
+    assert all(fn._cache._cache_path == str(jit_cache.cache_folder()) for fn in kernels.values())
+    cases = lambda: [  # noqa: E731
         simulation.prepare_case(city, rs.regenerative(), 50.0, 4.0),
         simulation.prepare_case(rs.SineRoad(0.02, 8.0), rs.fixed_re(30.0), None, 3.0),
         simulation.prepare_case(city, rs.regenerative("continuous_asymmetric", "voltage_switched"), 60.0, 3.0),
@@ -442,8 +448,7 @@ def test_unrolled_kernels_are_the_generic_kernel_to_the_last_bit(city, monkeypat
         V.prepare(V.thesis_car("full"), city, rs.regenerative("continuous_symmetric"), 70.0, 3.0),
     ]
     unrolled = [rec.copy() for _, rec, _ in run_cases(cases())]
-    monkeypatch.setattr(_kernels, "BATCHES", {})  # every shape on the generic array kernel
-    generic = [rec.copy() for _, rec, _ in run_cases(cases())]
+    generic = [rec.copy() for _, rec, _ in run_cases(cases(), generic=True)]
     for a, b in zip(unrolled, generic):
         assert np.array_equal(a, b, equal_nan=True)
 

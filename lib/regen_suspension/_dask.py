@@ -47,12 +47,12 @@ def worker_state() -> dict:
     """
     import numba
 
-    from . import _kernels, simulation
+    from . import integrator, unrolled
 
-    batches = {f"batch_{nb}_{nw}": fn for (nb, nw), fn in _kernels.BATCHES.items()} | {"generic": simulation._run_batch}
+    batches = {f"batch_{nb}_{nw}": fn for (nb, nw), fn in unrolled.batches().items()} | {"generic": integrator.run_batch}
     used = {k: fn for k, fn in batches.items() if fn.signatures}
     return {"code_key": jit_cache.CODE_KEY, "compiled_dir": str(jit_cache.compiled_dir()),
-            "cache_path": _kernels.BATCHES[(1, 1)]._cache._cache_path,
+            "cache_path": unrolled.batches()[(1, 1)]._cache._cache_path,
             "threading_layer": numba.config.THREADING_LAYER,
             "signatures": {k: len(fn.signatures) for k, fn in used.items()},
             "cache_hits": sum(sum(fn._cache_hits.values()) for fn in used.values()),

@@ -44,8 +44,7 @@ CHARGING = 31  # 1.0: switch may go to A-B; 0.0: shunt only
 RE_FIXED = 32  # external resistance of the fixed-Re damper, ohm
 INV_MS = 33  # 1/Ms, 1/kg (precomputed: the core multiplies instead of dividing)
 INV_MU = 34  # 1/Mu, 1/kg
-FORCE_MODE = 35  # 0: the controller chooses the mode; 1: shunt held; 2: charging held (event location)
-N_PARAMS = 36
+N_PARAMS = 35
 
 # damper kinds
 KIND_LAW = 0  # passive damper that follows its law directly (conventional, linear)
@@ -68,7 +67,7 @@ MODE_PASSIVE = -1  # not an electrical damper
 MODE_SHUNT = 0  # switch A-C
 MODE_CHARGING = 1  # switch A-B
 
-# values of p[FORCE_MODE]: the integrator holds a mode up to a located switch (smooth extension)
+# a circuit mode held by the integrator up to a located switch (smooth extension); not a parameter
 FORCE_NONE = 0
 FORCE_SHUNT = 1
 FORCE_CHARGING = 2

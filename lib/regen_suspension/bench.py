@@ -65,6 +65,12 @@ papermill_overhead_s_per_case
     ``python -m regen_suspension.sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
     8 speeds) with 4 workers: the mean per case of its wall time minus the notebook's own compute
     (the sum of its cells' run times): process and kernel start-up, parameter injection, writing.
+unrolled_speedup, unrolled_speedup_detail
+    Why :mod:`regen_suspension.unrolled` writes code: the generic array kernel's time over the
+    unrolled loop's, on the same prepared cases in this process (bit-identical results), for three
+    user-facing figures: a slider's road case (60 s of the city road at 50 km/h, quarter car), a
+    full-car road case (the same, four wheels) and the library sweep's 64 cases; integration only.
+    The smallest of the three is ``unrolled_speedup``; the code generation stays while it is above 1.5.
 warmup_s
     Import plus first calls with an empty compilation cache, in a fresh
     process.
@@ -94,6 +100,7 @@ TARGETS = {
     "full_car_road_case_s": ("<=", 0.2),
     "speed_sweep_s": ("<=", 5.0),
     "warmup_s": ("<=", 15.0),
+    "unrolled_speedup": (">=", 1.5),
     "library_sweep_points_per_s": (">=", 100.0),
     "dask_vs_serial_ratio": ("<=", 1.3),
     "papermill_overhead_s_per_case": ("<=", 3.0),
@@ -144,11 +151,13 @@ def _reference_metrics(freq_hz, method, **tol):
 
 def _records_from_states(case, states):
     """Recorded channels for given states, through the same compiled output function."""
-    from .simulation import N_CH, _record
+    from .integrator import _record
+    from .simulation import N_CH
 
     xo, vo = case.inputs()
     out = np.empty((states.shape[0], N_CH))
-    mdl = (case.wheel_params.copy(), np.ascontiguousarray(case.geometry[:, :3]), case.inv_mass, case.n_body)
+    mdl = (case.wheel_params, np.ascontiguousarray(case.geometry[:, :3]), case.inv_mass, case.n_body,
+           np.zeros(1, np.int64))
     for r in range(states.shape[0]):
         _record(out[r], np.ascontiguousarray(states[r]), xo[2 * r: 2 * r + 1], vo[2 * r: 2 * r + 1], mdl)
     return out
@@ -260,6 +269,30 @@ def _sweep_keys() -> dict:
     return out
 
 
+def _unrolled_keys() -> dict:
+    """unrolled_speedup and its detail: generic over unrolled integration time on three figures."""
+    from . import sweeps, vehicles
+    from .dampers import regenerative
+    from .roads import city_road
+    from .simulation import prepare_case, run_cases
+
+    city = city_road()
+    figures = {
+        "slider_road_case": [prepare_case(city, regenerative(), 50.0, 60.0)],
+        "full_car_road_case": [vehicles.prepare(vehicles.thesis_car("full"), city, regenerative(), 50.0, 60.0)],
+        "library_sweep": [sweeps.point_case(p) for p in sweeps.grid_points(LIBRARY_GRID)],
+    }
+    detail = {}
+    for name, cases in figures.items():
+        times = {}
+        for generic in (False, True):
+            run = lambda g=generic: [None for _ in run_cases(cases, generic=g)]  # noqa: E731
+            run()  # compiled or loaded
+            times[generic] = _median_time(run)
+        detail[name] = times[True] / times[False]
+    return {"unrolled_speedup": min(detail.values()), "unrolled_speedup_detail": detail}
+
+
 def run_benchmark() -> dict:
     import regen_suspension as rs
     from . import dampers as D
@@ -329,6 +362,7 @@ def run_benchmark() -> dict:
     out["speed_sweep_road_length_m"] = roads[0].length_m
 
     out.update(_sweep_keys())
+    out.update(_unrolled_keys())
 
     from .widgets import EnergyPanel
 
@@ -393,7 +427,7 @@ def main(argv=None) -> int:
               "full_car_road_case_s", "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
               "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb", "library_sweep_points_per_s",
               "library_sweep_integrate_s", "dask_vs_serial_ratio", "papermill_overhead_s_per_case",
-              "papermill_compute_s_per_case", "vehicle_panel_update_s"):
+              "papermill_compute_s_per_case", "vehicle_panel_update_s", "unrolled_speedup"):
         tgt = res["targets"].get(k, "measured")
         met = res["met"].get(k, "")
         print(f"{k:24s} {res[k]:12.4g}  {tgt:8s} {met}")

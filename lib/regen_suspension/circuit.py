@@ -63,7 +63,7 @@ def _sign(x):
     return 0.0
 
 
-def controller_setting(zd, p):
+def controller_setting(zd, p, held=0):
     """Switch mode and Re chosen by the circuit at relative velocity zd.
 
     Returns ``(mode, re_ohm, target_n)``: ``mode`` is :data:`MODE_SHUNT` or
@@ -71,17 +71,16 @@ def controller_setting(zd, p):
     damper, whose Re is constant and whose mode follows the thesis rule
     ``|E_in| > E_ch``).
 
-    With ``p[FORCE_MODE]`` set the mode is held whatever zd is, and Re follows
-    that mode's formula: the smooth continuation of the mode past its switch,
-    with which the integrator reaches a located switch (the physics never
-    sets it).
+    With ``held`` set (:data:`~regen_suspension._layout.FORCE_SHUNT` or ``FORCE_CHARGING``; the default
+    :data:`~regen_suspension._layout.FORCE_NONE` = 0 lets the controller choose) the mode is held
+    whatever zd is, and Re follows that mode's formula: the smooth continuation of the mode past its
+    switch, with which the integrator reaches a located switch (the physics never sets it).
     """
     k = p[L.K_MOTOR]
     rc = p[L.RC]
     rb = p[L.R_B]
     ech = p[L.E_B] + p[L.E_D]
     ein_abs = abs(k * zd)
-    held = p[L.FORCE_MODE]
     above = p[L.CHARGING] > 0.5 and ein_abs > ech
     if p[L.KIND] == L.KIND_FIXED_RE:
         charging = above if held == L.FORCE_NONE else held == L.FORCE_CHARGING
@@ -155,7 +154,7 @@ def current_rate(zd, i, mode, re, p):
     return v / le
 
 
-def damper_force(zd, i_state, p):
+def damper_force(zd, i_state, p, held=0):
     """Damper force and circuit state at relative velocity zd (m/s).
 
     Parameters
@@ -166,6 +165,8 @@ def damper_force(zd, i_state, p):
         Coil current state, A; used only when the inductance L_e > 0.
     p : ndarray
         Flat parameter vector.
+    held : int
+        A circuit mode held by the integrator at a located switch (:func:`controller_setting`).
 
     Returns
     -------
@@ -174,7 +175,7 @@ def damper_force(zd, i_state, p):
     if p[L.KIND] == L.KIND_LAW:
         f = target_force(zd, p)
         return f, f, 0.0, 0.0, L.MODE_PASSIVE, 0.0
-    mode, re, target = controller_setting(zd, p)
+    mode, re, target = controller_setting(zd, p, held)
     if p[L.L_E] > 0.0:
         i = i_state
         di = current_rate(zd, i, mode, re, p)

@@ -22,6 +22,7 @@ written key folders are kept, older ones removed.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -103,24 +104,45 @@ class KeyedLocator(caching._CacheLocator):
     @classmethod
     def from_function(cls, py_func, py_file):
         try:
-            inside = Path(py_file).resolve().is_relative_to(PACKAGE_DIR)
+            here = Path(py_file).resolve()
+            inside = here.is_relative_to(PACKAGE_DIR) or here in _CLAIMED
         except (OSError, ValueError):
             inside = False
         if not inside:
             return None
-        fallback = Path(tempfile.gettempdir()) / f"regen-suspension-compiled-{getattr(os, 'getuid', lambda: 0)()}" / CODE_KEY
-        for path in (compiled_dir(), fallback):
-            self = cls(py_func, py_file, path)
-            try:
-                new = not path.is_dir()
-                self.ensure_cache_path()
-            except OSError:
-                continue
-            if new:
-                _prune(path.parent)
-            return self
-        raise RuntimeError(f"cannot write numba's compiled cache at {compiled_dir()} nor at {fallback}: "
-                           f"set {ROOT_ENV} to a writable folder")
+        return cls(py_func, py_file, cache_folder())
+
+
+_CLAIMED: set = set()
+
+
+def claim(path) -> None:
+    """Cache the functions of the source file ``path`` (outside the package, written from it) here too."""
+    _CLAIMED.add(Path(path).resolve())
+
+
+@functools.cache
+def cache_folder() -> Path:
+    """The keyed folder this process writes to: :func:`compiled_dir`, or one under the temporary folder.
+
+    Created if missing (then older key folders are pruned). Raises RuntimeError when neither can be
+    written.
+    """
+    fallback = Path(tempfile.gettempdir()) / f"regen-suspension-compiled-{getattr(os, 'getuid', lambda: 0)()}" / CODE_KEY
+    for path in (compiled_dir(), fallback):
+        try:
+            new = not path.is_dir()
+            path.mkdir(parents=True, exist_ok=True)
+            probe = path / f".probe-{os.getpid()}"
+            probe.touch()
+            probe.unlink()
+        except OSError:
+            continue
+        if new:
+            _prune(path.parent)
+        return path
+    raise RuntimeError(f"cannot write numba's compiled cache at {compiled_dir()} nor at {fallback}: "
+                       f"set {ROOT_ENV} to a writable folder")
 
 
 def install() -> None:
@@ -153,6 +175,7 @@ def relocate(root) -> int:
     ``REGEN_COMPILED_DIR`` for this process and returns how many functions were moved.
     """
     os.environ[ROOT_ENV] = str(root)
+    cache_folder.cache_clear()
     fns = dispatchers()
     for fn in fns:
         fn.enable_caching()

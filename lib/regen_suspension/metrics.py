@@ -24,6 +24,7 @@ import pandas as pd
 from scipy import fft as sfft
 
 from . import _layout as L
+from .integrator import controller_mode, mode_transitions, peak_re_map, switch_velocities
 
 POWER_TERMS = ("pod_w", "pog_w", "por_w", "pdiode_w", "prb_w", "pob_w", "pob_rated_w", "pog_minus_por_w")
 
@@ -76,7 +77,7 @@ def charging_split(w: dict, run, points=None):
     """Share of each sample interval spent charging, from where Zdot crosses the switch points.
 
     The controller is memoryless, so the mode switches at fixed relative
-    velocities (:func:`regen_suspension.simulation.mode_transitions`). Zdot is
+    velocities (:func:`regen_suspension.integrator.mode_transitions`). Zdot is
     smooth, so each interval is cut where its linear interpolation crosses a
     switch point, and every piece takes the mode the controller gives at its
     midpoint. A shunt band that Zdot crosses within one step (0.12 m/s wide;
@@ -88,8 +89,6 @@ def charging_split(w: dict, run, points=None):
 
     Returns ``theta``: array of length n - 1 with values in [0, 1].
     """
-    from .simulation import controller_mode, mode_transitions
-
     zd = np.asarray(w["zdot_mps"], float)
     mode = np.asarray(w["mode"])
     ch = (mode == L.MODE_CHARGING).astype(float)
@@ -201,8 +200,6 @@ def peak_re_over_range(run, zd_min: float, zd_max: float, n: int = 501) -> float
     over [zd_min, zd_max] (a grid, then a finer grid around its best point:
     resolution ~1e-6 of the range) gives the peak to that resolution.
     """
-    from .simulation import peak_re_map
-
     return float(peak_re_map(float(zd_min), float(zd_max), run.case.p, int(n)))
 
 
@@ -223,8 +220,6 @@ def switch_points(w: dict, run):
     k = k[(mode[k - 2] == mode[k]) & (mode[k - 1] == mode[k]) & (mode[k + 2] == mode[k + 1]) & (mode[k + 3] == mode[k + 1])]
     if k.size == 0:
         return k, np.empty(0)
-    from .simulation import switch_velocities
-
     zd = np.asarray(w["zdot_mps"], float)
     p = run.case.p
     zs = switch_velocities(np.ascontiguousarray(zd[k]), np.ascontiguousarray(zd[k + 1]), p)

@@ -92,16 +92,16 @@ NB_MAX = 3  # body degrees of freedom: bounce, pitch, roll
 REGIME_BASE = 64  # > every per-wheel regime code (contact + 2 branch + 8 circuit branch < 64)
 
 
-def wheel_terms(zb, vb, xu, vu, i, u, w, p):
+def wheel_terms(zb, vb, xu, vu, i, u, w, p, held=0):
     """One wheel of any model: the forces and rates where the body point above it is at (zb, vb).
 
     Thesis (2.3.2) with the tyre of (2.3.6)/(2.3.7) and lift-off (erratum E2), for the wheel with
-    parameter row ``p``. Returns ``(f, acc_u, di, force, target, current, re, mode, tyre, regime)``:
+    parameter row ``p`` (``held``: a circuit mode the integrator holds, :func:`~regen_suspension.circuit.controller_setting`). Returns ``(f, acc_u, di, force, target, current, re, mode, tyre, regime)``:
     the suspension force on the body (N, up), the wheel's acceleration (m/s^2), the coil current's
     rate, the damper outputs, the total tyre force (N) and the wheel's regime code (< 64).
     """
     zd = vb - vu
-    fd, target, cur, re, mode, di = damper_force(zd, i, p)
+    fd, target, cur, re, mode, di = damper_force(zd, i, p, held)
     fs = p[L.KS] * (zb - xu)
     f_contact = p[L.W] + p[L.KT] * (xu - u) + p[L.CT] * (vu - w)
     ft = f_contact if f_contact > 0.0 else 0.0  # (2.3.6)/(2.3.7), erratum E2
@@ -111,7 +111,7 @@ def wheel_terms(zb, vb, xu, vu, i, u, w, p):
     return f, acc_u, di, fd, target, cur, re, mode, ft, r
 
 
-def evaluate_body(y, u, w, P, geo, inv_m, nb, dy, aux):
+def evaluate_body(y, u, w, P, geo, inv_m, nb, dy, aux, hold):
     """Derivatives of a rigid body on ``nw`` wheels, each with its own damper; returns the regime.
 
     The quarter car (``nb = 1``, one wheel, ``geo = [[1]]``), the half car (bounce and pitch, two
@@ -129,7 +129,7 @@ def evaluate_body(y, u, w, P, geo, inv_m, nb, dy, aux):
     with the tyre force of (2.3.6)/(2.3.7) and lift-off (erratum E2). State ``y`` =
     ``[q_0, q_0', .., q_{nb-1}, q_{nb-1}', xu_0, vu_0, i_0, xu_1, ...]``; ``u``, ``w`` are the
     road displacement (m, down +) and rate (m/s) under each wheel; ``inv_m`` is 1/M_k (1/kg, or
-    1/(kg m^2) for the rotations). Writes the derivatives into ``dy`` and, per wheel,
+    1/(kg m^2) for the rotations); ``hold[j]`` is wheel j's held circuit mode (0: none). Writes the derivatives into ``dy`` and, per wheel,
     :data:`AUX` into ``aux[j]``. The regime (an integer) changes exactly where any wheel's
     right-hand side has a kink or a jump.
     """
@@ -148,7 +148,7 @@ def evaluate_body(y, u, w, P, geo, inv_m, nb, dy, aux):
             zb += geo[j, k] * y[2 * k]
             vb += geo[j, k] * y[2 * k + 1]
         o = base + 3 * j
-        f, acc_u, di, fd, target, cur, re, mode, ft, r = wheel_terms(zb, vb, y[o], y[o + 1], y[o + 2], u[j], w[j], p)
+        f, acc_u, di, fd, target, cur, re, mode, ft, r = wheel_terms(zb, vb, y[o], y[o + 1], y[o + 2], u[j], w[j], p, hold[j])
         g0 -= geo[j, 0] * f
         if nb > 1:
             g1 -= geo[j, 1] * f

@@ -908,13 +908,14 @@ def make_rhs(case):
                     np.array([np.interp(t, tt, vo[j]) for j in range(nw)]))
 
     layout = state_layout(case.model)
+    free = np.zeros(nw, np.int64)  # no circuit mode held: the controller chooses
 
     def f(t, y):
         if len(y) != n:
             raise ParameterError(f"y has {len(y)} entries: the state is {n} entries, [{', '.join(layout)}]")
         u, w = road(t)
         dy = np.empty(n)
-        evaluate_body(np.asarray(y, float), u, w, p, geo, inv_m, nb, dy, np.empty((nw, N_AUX)))
+        evaluate_body(np.asarray(y, float), u, w, p, geo, inv_m, nb, dy, np.empty((nw, N_AUX)), free)
         return dy
 
     return f

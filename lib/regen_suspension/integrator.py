@@ -1,0 +1,544 @@
+"""The compiled integrator: classical fixed-step RK4 over a rigid body on any number of wheels.
+
+One case is integrated by :func:`run_one` (any shape: the quarter car is one body coordinate on one
+wheel, the half and full cars two and three on two and four wheels, all through
+:func:`regen_suspension.model.evaluate_body`); :func:`run_batch` runs a batch of cases in parallel,
+one worker thread per core. :mod:`regen_suspension.unrolled` writes the same main loop with one scalar
+per state entry for each common shape (2.3-3.1 times faster, measured by ``make bench``); both call the
+refinements below for a step that straddles a kink or a jump of the right-hand side.
+
+Road inputs are sampled on the half-step grid, so the RK4 stages see the exact input. A step whose
+four stages do not all see one regime (tyre contact, damper-law branch, circuit mode) is redone in
+:data:`SUBSTEPS` pieces; where a mode switch can make the force jump, every switch is located
+(Illinois on the held mode) and the step restarted from it, so no RK4 stage straddles a jump.
+
+The model is ``mdl = (P, geo, inv_m, nb, hold)``: the per-wheel parameter rows (read only), the body
+geometry, 1/M per body coordinate, the number of body coordinates, and the integrator's own
+per-wheel record of a held circuit mode (:data:`regen_suspension._layout.FORCE_NONE` outside a
+located switch).
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numba
+import numpy as np
+from numba import prange
+
+from . import _layout as L
+from ._twins import JIT
+from .model import N_AUX
+
+_evaluate_body_jit = JIT["evaluate_body"]
+_wheel_rate_jit = JIT["wheel_rate"]
+_controller_jit = JIT["controller_setting"]
+
+#: numba's threading layer, pinned so that a machine with TBB installed runs what every other runs: GNU OpenMP
+#: is thread-safe (a Dask worker may call the kernel from several threads) but not fork-safe (process pools
+#: must use 'spawn'; :func:`regen_suspension.sweeps.grid_sweep` refuses 'fork'). NUMBA_THREADING_LAYER overrides.
+THREADING_LAYER = numba.config.THREADING_LAYER if "NUMBA_THREADING_LAYER" in os.environ else "omp"
+numba.config.THREADING_LAYER = THREADING_LAYER
+
+DIVERGENCE_BOUND = 100.0  # |x| in m or |v| in m/s beyond which a run is called diverged
+N_WHEEL_CH = 11  # recorded channels per wheel: the quarter car's channels from xu_m on
+
+@numba.njit(cache=True, error_model="numpy")
+def _ev(y, u, w, mdl, dy, aux):
+    """:func:`regen_suspension.model.evaluate_body` (compiled) for model ``mdl = (P, geo, inv_m, nb, hold)``."""
+    return _evaluate_body_jit(y, u, w, mdl[0], mdl[1], mdl[2], mdl[3], dy, aux, mdl[4])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _write(row, y, d, aux, u, w, nb):
+    """One record: per body coordinate [q, q', q'']; per wheel the 11 wheel channels (:func:`channel_names`)."""
+    for k in range(nb):
+        row[3 * k] = y[2 * k]
+        row[3 * k + 1] = y[2 * k + 1]
+        row[3 * k + 2] = d[2 * k + 1]
+    for j in range(aux.shape[0]):
+        o = 2 * nb + 3 * j
+        c = 3 * nb + N_WHEEL_CH * j
+        row[c] = y[o]
+        row[c + 1] = y[o + 1]
+        row[c + 2] = d[o + 1]
+        row[c + 3] = aux[j, 0]
+        row[c + 4] = aux[j, 1]
+        row[c + 5] = aux[j, 5]
+        row[c + 6] = aux[j, 2]
+        row[c + 7] = aux[j, 3]
+        row[c + 8] = aux[j, 4]
+        row[c + 9] = u[j]
+        row[c + 10] = w[j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _record(row, y, u, w, mdl):
+    """Write the channels of state y at one instant into ``row``."""
+    d = np.empty(y.size)
+    aux = np.empty((mdl[0].shape[0], N_AUX))
+    _ev(y, u, w, mdl, d, aux)
+    _write(row, y, d, aux, u, w, mdl[3])
+
+
+SUBSTEPS = 4  # RK4 sub-steps across a kink (dt/4); a jump is located instead (see _located)
+# rows of the per-case workspace of the refinements (no allocation inside the time loop); each
+# function owns its rows, so no two live buffers share one
+WS_UA = 0  # _rk4_piece: interpolated inputs (6 rows)
+WS_K = 6  # _rk4_piece: stages and the stage state (5 rows)
+WS_PIECE = 11  # _pieces
+WS_MODES = 12  # _modes_at
+WS_CROSS = 13  # _crossing
+WS_LOC = 14  # _locate_in (5 rows)
+WS_STEP = 19  # _located (2 rows)
+WS_ROWS = 21
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _quad(u0, u1, u2, s):
+    """Quadratic through (0, u0), (1/2, u1), (1, u2), evaluated at s in [0, 1]."""
+    return 2.0 * (s - 0.5) * (s - 1.0) * u0 - 4.0 * s * (s - 1.0) * u1 + 2.0 * s * (s - 0.5) * u2
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _interp(uu, s, u, w):
+    """Road input under every wheel at fraction s of the step (rows of uu: u0, w0, u1, w1, u2, w2)."""
+    for j in range(u.size):
+        u[j] = _quad(uu[0, j], uu[2, j], uu[4, j], s)
+        w[j] = _quad(uu[1, j], uu[3, j], uu[5, j], s)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
+    """One RK4 step over [sa dt, sc dt] of the main step, road input interpolated quadratically.
+
+    Writes the new state into ``out``; returns whether the regime changed across the stages.
+    ``ws`` is the case's workspace (:func:`_workspace`).
+    """
+    n = x.size
+    nw = uu.shape[1]
+    h = (sc - sa) * dt
+    sb = 0.5 * (sa + sc)
+    rows, aux = ws[0], ws[1][0]
+    ua, wa, ub, wb = rows[WS_UA][:nw], rows[WS_UA + 1][:nw], rows[WS_UA + 2][:nw], rows[WS_UA + 3][:nw]
+    uc, wc = rows[WS_UA + 4][:nw], rows[WS_UA + 5][:nw]
+    _interp(uu, sa, ua, wa)
+    _interp(uu, sb, ub, wb)
+    _interp(uu, sc, uc, wc)
+    ka, kb, kc, ke, t = rows[WS_K][:n], rows[WS_K + 1][:n], rows[WS_K + 2][:n], rows[WS_K + 3][:n], rows[WS_K + 4][:n]
+    ra = _ev(x, ua, wa, mdl, ka, aux)
+    hh = 0.5 * h
+    for q in range(n):
+        t[q] = x[q] + hh * ka[q]
+    rb = _ev(t, ub, wb, mdl, kb, aux)
+    for q in range(n):
+        t[q] = x[q] + hh * kb[q]
+    rc = _ev(t, ub, wb, mdl, kc, aux)
+    for q in range(n):
+        t[q] = x[q] + h * kc[q]
+    rd = _ev(t, uc, wc, mdl, ke, aux)
+    h6 = h / 6.0
+    for q in range(n):
+        out[q] = x[q] + h6 * (ka[q] + 2.0 * kb[q] + 2.0 * kc[q] + ke[q])
+    return not (ra == rb and ra == rc and ra == rd)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _wheel_can_jump(p):
+    """True where a mode switch makes this wheel's right-hand side jump (not merely kink).
+
+    The voltage-switched and as-printed policies and the fixed Re make the force jump at the
+    threshold; with the coil inductance the force is continuous but di/dt jumps.
+    """
+    if p[L.KIND] == L.KIND_LAW or p[L.CHARGING] < 0.5:
+        return False
+    return p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] != L.POLICY_FEASIBLE or p[L.L_E] > 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _force_can_jump(P):
+    """True where any wheel's right-hand side can jump at a mode switch."""
+    for j in range(P.shape[0]):
+        if _wheel_can_jump(P[j]):
+            return True
+    return False
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _kinked_pieces(x, uu, sa, sc, dt, mdl, out, ws):
+    """RK4 over [sa, sc] of the step; redone in SUBSTEPS pieces when its stages see a kink."""
+    if _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
+        _pieces(x, uu, sa, sc, dt, mdl, out, ws)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pieces(x, uu, sa, sc, dt, mdl, out, ws):
+    """RK4 over [sa, sc] of the step in SUBSTEPS equal pieces (result in ``out``)."""
+    cur = ws[0][WS_PIECE][: x.size]
+    cur[:] = x
+    for m in range(SUBSTEPS):
+        qa = sa + (sc - sa) * m / SUBSTEPS
+        qc = sa + (sc - sa) * (m + 1.0) / SUBSTEPS
+        _rk4_piece(cur, uu, qa, qc, dt, mdl, out, ws)
+        cur[:] = out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def switch_velocity(za, zb, p):
+    """Relative velocity (m/s) between za and zb at which the circuit mode switches.
+
+    Closed form where the mode follows ``|E_in| > E_ch`` (voltage-switched and as-printed policies,
+    fixed Re): ``|Zdot| = E_ch / k``. Otherwise (the feasible policy with inductance) bisection on
+    the memoryless controller, to ~1e-15 m/s.
+    """
+    if p[L.KIND] == L.KIND_FIXED_RE or p[L.POLICY] != L.POLICY_FEASIBLE:
+        z0 = (p[L.E_B] + p[L.E_D]) / p[L.K_MOTOR]
+        lo, hi = min(za, zb), max(za, zb)
+        if lo <= z0 <= hi and not (lo <= -z0 <= hi and abs(za + z0) < abs(za - z0)):
+            return z0
+        return -z0
+    return _bisect_mode(za, zb, p)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def switch_velocities(za, zb, p):
+    """:func:`switch_velocity` for each pair of arrays ``za[j], zb[j]`` (compiled: one call for all)."""
+    out = np.empty(za.size)
+    for j in range(za.size):
+        out[j] = switch_velocity(za[j], zb[j], p)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _bisect_mode(lo, hi, p):
+    """The relative velocity between lo and hi (modes differ there) where the controller's mode switches."""
+    mode_lo = _controller_jit(lo, p)[0]
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        if _controller_jit(mid, p)[0] == mode_lo:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+MAX_SWITCHES = 4  # mode switches located within one step (then the rest of the step is sub-stepped)
+SWITCH_TOL = 1e-12  # location of a switch, as a fraction of the step
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held(hold, modes):
+    """Hold every wheel's circuit mode ``modes[j]`` (its force law continued past its switch)."""
+    for j in range(hold.size):
+        hold[j] = L.FORCE_CHARGING if modes[j] == L.MODE_CHARGING else L.FORCE_SHUNT
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _release(hold):
+    """Let the controller choose every wheel's mode again."""
+    for j in range(hold.size):
+        hold[j] = L.FORCE_NONE
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _modes_at(x, u, w, mdl, modes, ws):
+    """Every wheel's circuit mode in state x (no mode held)."""
+    _release(mdl[4])
+    d = ws[0][WS_MODES][: x.size]
+    aux = ws[1][1]
+    _ev(x, u, w, mdl, d, aux)
+    for j in range(modes.size):
+        modes[j] = aux[j, 4]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, ws):
+    """Fraction of the step in [s, sc] where wheel j's Zdot reaches zs (Illinois on the held integration)."""
+    q = ws[0][WS_CROSS][: x.size]
+    a, b = s, sc
+    side = 0
+    for _it in range(60):
+        if b - a <= SWITCH_TOL:
+            break
+        c = (a * gb - b * ga) / (gb - ga)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        _kinked_pieces(x, uu, s, c, dt, mdl, q, ws)
+        gc = _wheel_rate_jit(q, j, mdl[1], mdl[3]) - zs
+        if gc == 0.0:
+            a = b = c
+            break
+        if (gc > 0.0) == (ga > 0.0):
+            a, ga = c, gc
+            if side == -1:
+                gb *= 0.5  # Illinois: halve the retained end's value
+            side = -1
+        else:
+            b, gb = c, gc
+            if side == 1:
+                ga *= 0.5
+            side = 1
+    return b
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
+    """RK4 over [sa, sc] of the step with each mode switch located and restarted from.
+
+    Every wheel's mode at the piece's start is held (its force law continued smoothly,
+    ``hold[j]``, the model's fifth entry) and integrated to the piece's end; for each wheel whose mode there
+    differs, the time at which its Zdot reaches the switch velocity (:func:`switch_velocity`) is
+    found by the Illinois method on the held integration. The state is advanced to the earliest
+    such switch, that wheel's mode changes, and the piece resumes from there. No RK4 stage then
+    straddles a jump, and RK4 keeps its order. Every hold is released before returning.
+    """
+    P, geo, nb, hold = mdl[0], mdl[1], mdl[3], mdl[4]
+    nw = P.shape[0]
+    rows = ws[0]
+    x = rows[WS_LOC][: x_in.size]
+    x[:] = x_in
+    y = rows[WS_LOC + 1][: x_in.size]
+    modes, end, zs = rows[WS_LOC + 2][:nw], rows[WS_LOC + 3][:nw], rows[WS_LOC + 4][:nw]
+    s = sa
+    _modes_at(x, uu[0], uu[1], mdl, modes, ws)
+    for _k in range(MAX_SWITCHES):
+        _held(hold, modes)
+        _kinked_pieces(x, uu, s, sc, dt, mdl, y, ws)
+        _modes_at(y, uu[4], uu[5], mdl, end, ws)
+        same = True
+        for j in range(nw):
+            if end[j] != modes[j]:
+                same = False
+                zs[j] = switch_velocity(_wheel_rate_jit(x, j, geo, nb), _wheel_rate_jit(y, j, geo, nb), P[j])
+        if same:  # no net switch: a kink only (tyre, law branch, Re clamp)
+            _kinked_pieces(x, uu, s, sc, dt, mdl, out, ws)
+            return
+        _held(hold, modes)
+        best, first = sc, -1
+        for j in range(nw):
+            if end[j] != modes[j]:
+                za = _wheel_rate_jit(x, j, geo, nb)
+                zb = _wheel_rate_jit(y, j, geo, nb)
+                b = _crossing(x, uu, s, sc, dt, mdl, j, za - zs[j], zb - zs[j], zs[j], ws)
+                if first < 0 or b < best:
+                    best, first = b, j
+        _kinked_pieces(x, uu, s, best, dt, mdl, y, ws)
+        x[:] = y
+        s = best
+        modes[first] = end[first]
+        if s >= sc:
+            _release(hold)
+            out[:] = x
+            return
+    _release(hold)
+    _kinked_pieces(x, uu, s, sc, dt, mdl, out, ws)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _located(x, uu, dt, mdl, out, ws):
+    """A step across which the right-hand side can jump: SUBSTEPS pieces, switches located in each.
+
+    A piece whose stages all see one regime is kept; otherwise :func:`_locate_in` redoes it. The
+    pieces catch a shunt band that Zdot crosses and leaves again within one step (the mode at the
+    step's two ends is then the same), which a single located step would miss.
+    """
+    cur = ws[0][WS_STEP][: x.size]
+    y = ws[0][WS_STEP + 1][: x.size]
+    cur[:] = x
+    for m in range(SUBSTEPS):
+        sa = m / SUBSTEPS
+        sc = (m + 1.0) / SUBSTEPS
+        _release(mdl[4])
+        if _rk4_piece(cur, uu, sa, sc, dt, mdl, y, ws):
+            _locate_in(cur, uu, sa, sc, dt, mdl, y, ws)
+        cur[:] = y
+    out[:] = cur
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _substeps(x, uu, dt, mdl, out, ws):
+    """Redo a step that straddles a kink in SUBSTEPS pieces, or locate the switch where the force jumps."""
+    if _force_can_jump(mdl[0]):
+        _located(x, uu, dt, mdl, out, ws)
+    else:
+        _pieces(x, uu, 0.0, 1.0, dt, mdl, out, ws)  # the full step was seen to straddle
+
+
+@numba.njit(cache=True, error_model="numpy")
+def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start, stride, out, width):
+    """Integrate one case (any model) with RK4; return -1, or the step at which it diverged.
+
+    Road input: wheel j's samples ``xo[j ns:(j + 1) ns]``, ``vo[...]`` on the half-step grid
+    (``ns = 2 n_steps + 1``), or, when ``sine = (amplitude, omega)`` has omega > 0, the sine
+    delayed by ``shifts[j]`` seconds, generated on the fly by rotation (re-anchored every 256
+    steps; error ~1e-15).
+
+    A step whose four stages do not all see the same regime (tyre contact, damper-law branch,
+    circuit mode, at any wheel) straddles a kink of the right-hand side, where RK4 loses its
+    order; that step is redone as SUBSTEPS smaller steps, with every jump located. The first
+    stage of each step is also the record of the state it starts from, so recording costs no
+    extra evaluation. ``out`` is the case's flat record buffer, ``width`` channels per row.
+    """
+    mdl = (P, geo, inv_m, nb, np.zeros(P.shape[0], np.int64))
+    nw = P.shape[0]
+    n = y0.size
+    ns = 2 * n_steps + 1
+    y = y0.copy()
+    x = np.empty(n)
+    ka, kb, kc, ke, t = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    aux = np.empty((nw, N_AUX))
+    uu = np.empty((6, nw))  # for the refinements; the main path reads the inputs below
+    ws = (np.empty((WS_ROWS, max(n, nw))), np.empty((2, nw, N_AUX)))
+    u0, w0, u1, w1, u2, w2 = np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw)
+    s0 = np.zeros(nw)
+    c0 = np.ones(nw)
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
+    amp, om = sine[0], sine[1]
+    analytic = om > 0.0
+    ch, sh = math.cos(om * h2), math.sin(om * h2)
+    r = 0
+    for n_ in range(n_steps):
+        jj = 2 * n_
+        if analytic:
+            for j in range(nw):
+                if n_ % 256 == 0:
+                    ang = om * jj * h2 - om * shifts[j]
+                    s0[j], c0[j] = math.sin(ang), math.cos(ang)
+                s1, c1 = s0[j] * ch + c0[j] * sh, c0[j] * ch - s0[j] * sh
+                s2, c2 = s1 * ch + c1 * sh, c1 * ch - s1 * sh
+                u0[j], w0[j] = -amp * s0[j], -amp * om * c0[j]
+                u1[j], w1[j] = -amp * s1, -amp * om * c1
+                u2[j], w2[j] = -amp * s2, -amp * om * c2
+                s0[j], c0[j] = s2, c2
+        else:
+            for j in range(nw):
+                b = j * ns + jj
+                u0[j], w0[j], u1[j] = xo[b], vo[b], xo[b + 1]
+                w1[j], u2[j], w2[j] = vo[b + 1], xo[b + 2], vo[b + 2]
+        x, y = y, x  # x: the state at the step's start
+        ra = _ev(x, u0, w0, mdl, ka, aux)
+        m = n_ - rec_start
+        if m >= 0 and m % stride == 0:
+            _write(out[r * width:(r + 1) * width], x, ka, aux, u0, w0, nb)
+            r += 1
+        for q in range(n):
+            t[q] = x[q] + h2 * ka[q]
+        rb = _ev(t, u1, w1, mdl, kb, aux)
+        for q in range(n):
+            t[q] = x[q] + h2 * kb[q]
+        rc = _ev(t, u1, w1, mdl, kc, aux)
+        for q in range(n):
+            t[q] = x[q] + dt * kc[q]
+        rd = _ev(t, u2, w2, mdl, ke, aux)
+        if ra == rb and ra == rc and ra == rd:
+            for q in range(n):
+                y[q] = x[q] + h6 * (ka[q] + 2.0 * kb[q] + 2.0 * kc[q] + ke[q])
+        else:
+            for j in range(nw):
+                uu[0, j], uu[1, j], uu[2, j], uu[3, j], uu[4, j], uu[5, j] = u0[j], w0[j], u1[j], w1[j], u2[j], w2[j]
+            _substeps(x, uu, dt, mdl, y, ws)
+        for q in range(2 * nb):  # body coordinates and rates; also catches NaN
+            if not abs(y[q]) < DIVERGENCE_BOUND:
+                return n_ + 1
+        for j in range(nw):
+            o = 2 * nb + 3 * j
+            if not (abs(y[o]) < DIVERGENCE_BOUND and abs(y[o + 1]) < DIVERGENCE_BOUND):
+                return n_ + 1
+    m = n_steps - rec_start
+    if m >= 0 and m % stride == 0:
+        u, w = np.empty(nw), np.empty(nw)
+        for j in range(nw):
+            if analytic:
+                ang = om * (n_steps * dt) - om * shifts[j]
+                u[j], w[j] = -amp * math.sin(ang), -amp * om * math.cos(ang)
+            else:
+                u[j], w[j] = xo[j * ns + 2 * n_steps], vo[j * ns + 2 * n_steps]
+        _record(out[r * width:(r + 1) * width], y, u, w, mdl)
+    return -1
+
+
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def run_batch(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off,
+              rec_start, stride, widths, out_off, out, status, order, bounds):
+    """Run cases in parallel: worker w runs cases ``order[bounds[w]:bounds[w + 1]]`` one after another.
+
+    Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` (read only) and ``geos``; ``geos[:, 3]`` is each wheel's input delay
+    for a sine road, s.
+    """
+    for w in prange(bounds.size - 1):
+        for q in range(bounds[w], bounds[w + 1]):
+            c = order[q]
+            wa, wb = wheel_off[c], wheel_off[c + 1]
+            a, b = road_off[c], road_off[c + 1]
+            status[c] = run_one(params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c], n_steps[c],
+                                 xo_all[a:b], vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]), y0_all[y_off[c]:y_off[c + 1]],
+                                 rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]], widths[c])
+
+
+def balance(costs, n_workers: int):
+    """Cases shared among workers, longest first to the least loaded (LPT): ``(order, bounds)``.
+
+    Worker w runs ``order[bounds[w]:bounds[w + 1]]``. With cases of very different lengths (a long
+    road run beside short sine cases, or 10 and 80 km/h in one sweep) an even split by count would
+    leave one core idle while the other finishes. Results do not depend on the assignment.
+    """
+    costs = np.asarray(costs, float)
+    n = max(1, min(int(n_workers), costs.size))
+    loads = np.zeros(n)
+    lists = [[] for _ in range(n)]
+    for c in np.argsort(-costs, kind="stable"):
+        w = int(np.argmin(loads))
+        lists[w].append(int(c))
+        loads[w] += costs[c]
+    order = np.array([c for lst in lists for c in sorted(lst)], np.int64)
+    bounds = np.zeros(n + 1, np.int64)
+    bounds[1:] = np.cumsum([len(lst) for lst in lists])
+    return order, bounds
+
+
+@numba.njit(cache=True, error_model="numpy")
+def peak_re_map(zd_min, zd_max, p, n):
+    """max of Re(Zdot) over [zd_min, zd_max], ohm: a grid of n points, then n more around the best one."""
+    best, zbest = -1.0, zd_min
+    h = (zd_max - zd_min) / (n - 1)
+    for q in range(n):
+        z = zd_min + q * h
+        re = _controller_jit(z, p)[1]
+        if re > best:
+            best, zbest = re, z
+    lo = max(zd_min, zbest - 2 * h)
+    hi = min(zd_max, zbest + 2 * h)
+    h2 = (hi - lo) / (n - 1)
+    for q in range(n):
+        re = _controller_jit(lo + q * h2, p)[1]
+        if re > best:
+            best = re
+    return best
+
+
+def controller_mode(zd: float, p) -> int:
+    """Circuit mode the controller chooses at relative velocity zd (compiled)."""
+    return int(_controller_jit(float(zd), p)[0])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def mode_transitions(zd_min, zd_max, p, n):
+    """Relative velocities (m/s) in [zd_min, zd_max] where the circuit mode switches.
+
+    The controller is memoryless: the mode is a function of Zdot alone. A grid
+    of n points finds each switch, bisection places it to ~1e-13 m/s.
+    """
+    out = np.empty(n)
+    k = 0
+    h = (zd_max - zd_min) / (n - 1)
+    prev = _controller_jit(zd_min, p)[0]
+    for q in range(1, n):
+        z = zd_min + q * h
+        cur = _controller_jit(z, p)[0]
+        if cur != prev:
+            out[k] = _bisect_mode(z - h, z, p)
+            k += 1
+        prev = cur
+    return out[:k]
+
