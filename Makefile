@@ -17,15 +17,15 @@ $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pypr
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/python -m regen_suspension.batch --out $(OUT)
+	$(BIN)/python -m regen_suspension.workflow.batch --out $(OUT)
 
 # a papermill sweep of a chapter notebook: make sweep SPEC=notebooks/sweeps/ch4_efficiency.yaml [WORKERS=2]
 sweep: $(STAMP)
 	@test -n "$(SPEC)" || { echo "usage: make sweep SPEC=notebooks/sweeps/<spec>.yaml [WORKERS=N]" >&2; exit 2; }
-	$(BIN)/python -m regen_suspension.sweep $(SPEC) $(if $(WORKERS),--workers $(WORKERS),)
+	$(BIN)/python -m regen_suspension.workflow.papermill_sweep $(SPEC) $(if $(WORKERS),--workers $(WORKERS),)
 
 strip: $(STAMP)
-	$(BIN)/python -m regen_suspension.batch --strip
+	$(BIN)/python -m regen_suspension.workflow.batch --strip
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest
@@ -35,7 +35,7 @@ test-fast: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -m "not slow"
 
 bench: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m regen_suspension.bench --out $(OUT)/bench.json
+	MPLBACKEND=Agg $(BIN)/python -m regen_suspension.workflow.bench --out $(OUT)/bench.json
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab notebooks $(if $(filter 0,$(shell id -u)),--allow-root,)

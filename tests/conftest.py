@@ -9,7 +9,7 @@ source and data, so a cached result is the one this code computes.
 notebooks first). Each notebook's kernel writes through its own staging folder, as ``make run``
 does, and when its last cell has run the executed cells are kept as ``make run`` keeps them
 (:func:`chapter_outputs`): the executed notebook and its HTML export in ``CHAPTER_RUNS``, the
-figures and tables published there by :func:`regen_suspension.batch.publish`. The tests of
+figures and tables published there by :func:`regen_suspension.workflow.batch.publish`. The tests of
 ``test_notebook_outputs.py`` read that folder instead of running the notebooks again.
 """
 import copy
@@ -85,7 +85,7 @@ def _keep_chapter(collector) -> None:
     """The notebook of ``collector`` with the outputs nbval's run gave, kept as ``make run`` keeps it."""
     import nbformat
 
-    from regen_suspension import batch
+    from regen_suspension.workflow import batch
 
     name = collector.path.stem
     items = _CELLS[collector]

@@ -8,7 +8,7 @@ import nbformat
 import numpy as np
 import pytest
 
-from regen_suspension import batch
+from regen_suspension.workflow import batch
 from regen_suspension import widgets as RW
 
 NB = Path(__file__).resolve().parents[1] / "notebooks"
@@ -58,7 +58,7 @@ BAD_VALUES = [
 
 @pytest.mark.parametrize("name, value, words", BAD_VALUES, ids=[f"{n}={v}" for n, v, _ in BAD_VALUES])
 def test_bad_value_fails_in_one_line_before_any_kernel(tmp_path, name, value, words):
-    proc = subprocess.run([sys.executable, "-m", "regen_suspension.batch", "--out", str(tmp_path), "-p", name, value],
+    proc = subprocess.run([sys.executable, "-m", "regen_suspension.workflow.batch", "--out", str(tmp_path), "-p", name, value],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
@@ -69,7 +69,7 @@ def test_bad_value_fails_in_one_line_before_any_kernel(tmp_path, name, value, wo
 
 
 def test_bad_worker_count_fails_in_one_line_before_any_kernel(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "regen_suspension.batch", "--out", str(tmp_path), "--workers", "0"],
+    proc = subprocess.run([sys.executable, "-m", "regen_suspension.workflow.batch", "--out", str(tmp_path), "--workers", "0"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
@@ -78,7 +78,7 @@ def test_bad_worker_count_fails_in_one_line_before_any_kernel(tmp_path):
 
 
 def test_an_unwritable_out_folder_fails_in_one_line_before_any_kernel():
-    proc = subprocess.run([sys.executable, "-m", "regen_suspension.batch", "--out", "/proc/no-such-folder/runs"],
+    proc = subprocess.run([sys.executable, "-m", "regen_suspension.workflow.batch", "--out", "/proc/no-such-folder/runs"],
                           capture_output=True, text=True, timeout=120)
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr

@@ -24,7 +24,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from regen_suspension import batch
+from regen_suspension.workflow import batch
 
 CHROMIUM = "/usr/bin/chromium"
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,7 +9,7 @@ run as ``make run`` writes it); run alone, this module makes one batch run inste
 * each parameter of each notebook changes what it must, in the direction physics says
   (:data:`EFFECTS`, on the headline numbers, all variants of a notebook in one kernel), and a
   rerun with the defaults changes nothing; the parameters that act after the headline cell
-  (:data:`LATE`) change first a cell that uses them (:func:`regen_suspension.batch.first_effect`).
+  (:data:`LATE`) change first a cell that uses them (:func:`regen_suspension.workflow.batch.first_effect`).
 """
 import concurrent.futures as cf
 import copy
@@ -21,7 +21,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from regen_suspension import batch
+from regen_suspension.workflow import batch
 
 COMPARED = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary")
 TABLES = {"02_regenerative_damper": {"generator_report.csv", "inductance_study.csv", "inductance_road_effect.csv"},

@@ -1,4 +1,4 @@
-"""Papermill sweeps (``python -m regen_suspension.sweep``): validation, failures, retries, resume, kill."""
+"""Papermill sweeps (``python -m regen_suspension.workflow.papermill_sweep``): validation, failures, retries, resume, kill."""
 import json
 import os
 import signal
@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 import regen_suspension as rs
-from regen_suspension import sweep
-from regen_suspension.batch import NOTEBOOK_DIR
+from regen_suspension.workflow import papermill_sweep as sweep
+from regen_suspension.workflow.batch import NOTEBOOK_DIR
 
 PROBE = Path(__file__).parent / "data" / "sweep_probe.ipynb"
 
@@ -27,7 +27,7 @@ def _spec(tmp_path, name="probe.yaml", **body):
 
 
 def _cli(*args, env=None, **kw):
-    return subprocess.run([sys.executable, "-m", "regen_suspension.sweep", "--no-progress", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "regen_suspension.workflow.papermill_sweep", "--no-progress", *map(str, args)],
                           capture_output=True, text=True, env=env, timeout=600, **kw)
 
 
@@ -110,18 +110,22 @@ def test_a_changed_notebook_runs_again(tmp_path):
 @pytest.mark.slow  # starts notebook kernels
 def test_killed_sweep_resumes_without_losing_or_repeating_a_case(tmp_path):
     spec = _spec(tmp_path, parameters={"x": [1.0, 2.0, 3.0, 4.0], "sleep_s": [2.0]}, workers=1)
-    proc = subprocess.Popen([sys.executable, "-m", "regen_suspension.sweep", "--no-progress", str(spec)],
+    proc = subprocess.Popen([sys.executable, "-m", "regen_suspension.workflow.papermill_sweep", "--no-progress", str(spec)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     cases = tmp_path / "out" / "cases"
+    table = tmp_path / "out" / "results.csv"
     deadline = time.time() + 120
-    while time.time() < deadline and not list(cases.glob("*/status.json")):
+    while time.time() < deadline and not table.exists():  # the runner has recorded its first finished case
         time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGKILL)  # the runner, its case process and the kernel: nothing can clean up
     proc.wait()
     done = {p.parent.name: json.loads(p.read_text()) for p in cases.glob("*/status.json")}
     assert 1 <= len(done) < 4
-    res = pd.read_csv(tmp_path / "out" / "results.csv")  # written after the first case: complete, never half a file
-    assert (res["status"] == "ok").sum() == len(done) and (res["status"] == "missing").sum() == 4 - len(done)
+    res = pd.read_csv(table)  # complete, never half a file
+    assert len(res) == 4
+    # a case whose status the kill beat to the table is 'missing' there, but its status file keeps it
+    ok = set(res.loc[res["status"] == "ok", "case_id"])
+    assert 1 <= len(ok) and ok <= set(done) and (res["status"] == "missing").sum() == 4 - len(ok)
     r = _cli(spec)
     assert r.returncode == 0 and f"{len(done)} done before, {4 - len(done)} to run" in r.stdout
     res = pd.read_csv(tmp_path / "out" / "results.csv")

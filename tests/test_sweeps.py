@@ -86,12 +86,12 @@ def test_process_pool_gives_identical_results():
 def test_dask_local_cluster_gives_identical_results():
     distributed = pytest.importorskip("distributed")
     from regen_suspension import jit_cache
-    from regen_suspension._dask import worker_state
+    from regen_suspension.workflow.dask_workers import dask_executor, worker_state
 
     serial = sweeps.grid_sweep(MIXED, progress=False)  # compiles (or loads) every shape here first
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             distributed.Client(cl) as client:
-        ex = sweeps.dask_executor(client)
+        ex = dask_executor(client)
         dask = sweeps.grid_sweep(MIXED, executor=ex, chunk_size=2, progress=False)  # 9 chunks on 2 workers
         states = list(client.run(worker_state).values())
     pd.testing.assert_frame_equal(serial, dask, check_exact=True)

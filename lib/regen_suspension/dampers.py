@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import _layout as L
-from .parameters import ParameterError, _Validated, check_finite
+from .parameters import ParameterError, _Validated, check_finite, check_positive
+
 
 # ---------------------------------------------------------------- scalar core
 
@@ -290,8 +292,6 @@ class Damper:
 
     def __post_init__(self):
         if self.policy in POLICY_ALIASES:
-            import warnings
-
             new = POLICY_ALIASES[self.policy]
             warnings.warn(f"policy = {self.policy!r} is deprecated and will be removed in the next release; "
                           f"it is {new!r} (charge whenever |E_in| > E_ch, Re clamped at 0)", DeprecationWarning,
@@ -300,8 +300,6 @@ class Damper:
         if self.policy not in POLICIES:
             raise ParameterError(f"policy = {self.policy!r}: must be one of {POLICIES}")
         if self.kind == L.KIND_FIXED_RE:
-            from .parameters import check_positive
-
             object.__setattr__(self, "re_ohm", check_positive("re_ohm", self.re_ohm, "external resistance, ohm", allow_zero=True))
 
     @property

@@ -25,12 +25,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 
 from . import _layout as L
 from .circuit import damper_force
-from .dampers import target_branch
-from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, thesis_circuit, thesis_generator,
-                         thesis_vehicle)
+from .dampers import regenerative, target_branch
+from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, thesis_circuit,
+                         thesis_generator, thesis_vehicle)
+
 
 N_STATE = 5
 #: the state vector of :func:`make_rhs` and the compiled core, with units
@@ -80,7 +82,6 @@ def derivatives(xs, vs, xu, vu, i, xo, vo, p):
     """Time derivatives ``(dxs, dvs, dxu, dvu, di)`` of the state, SI units."""
     d = evaluate(xs, vs, xu, vu, i, xo, vo, p)
     return d[0], d[1], d[2], d[3], d[4]
-
 
 
 # ------------------------------------------------------ any model: body + wheels
@@ -189,8 +190,6 @@ def wheel_rate(y, j, geo, nb):
 def pack_params(vehicle: VehicleParams | None = None, damper=None, generator: GeneratorParams | None = None,
                 circuit: CircuitParams | None = None) -> np.ndarray:
     """Flat parameter vector of one case (see :mod:`regen_suspension._layout`)."""
-    from .dampers import regenerative
-
     v = vehicle or thesis_vehicle()
     d = damper or regenerative()
     g = generator or thesis_generator()
@@ -271,8 +270,6 @@ def linear_frequency_response(vehicle: VehicleParams, c_ns_per_m: float, freq_hz
     (|xs''|/|xo''| = |Xs/Xo|), ``disp`` (|Xs/Xo|), ``rel`` (|Z/Xo|) and
     ``tyre`` (|Ft_dyn| / (Kt |Xo|)).
     """
-    import pandas as pd
-
     a, b = linear_state_matrices(vehicle, c_ns_per_m)
     f = np.atleast_1d(np.asarray(freq_hz, float))
     rows = []

@@ -12,7 +12,11 @@ given as elevation, positive upward, and converted once, at the boundary, in
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
+
+import numpy as np
+import pandas as pd
+
 
 G_MPS2 = 9.81  # thesis Table 2.3 / eq. (2.3.4)
 MU0_H_PER_M = 4e-7 * math.pi  # permeability of free space, eq. (2.4.30)
@@ -229,8 +233,6 @@ class CircuitParams(_Validated):
 
 def _build(cls, changes: dict):
     """``cls(**changes)``; a name that is not a field is a :class:`ParameterError` listing the fields."""
-    from dataclasses import fields
-
     names = [f.name for f in fields(cls)]
     unknown = sorted(set(changes) - set(names))
     if unknown:
@@ -258,8 +260,6 @@ def natural_frequencies_hz(vehicle: VehicleParams | None = None) -> tuple[float,
 
     Eigenvalues of M^-1 K of the undamped 2-DOF model of section 2.3.
     """
-    import numpy as np
-
     v = vehicle or thesis_vehicle()
     m = np.diag([v.ms_kg, v.mu_kg])
     k = np.array([[v.ks_n_per_m, -v.ks_n_per_m], [-v.ks_n_per_m, v.ks_n_per_m + v.kt_n_per_m]])
@@ -276,8 +276,6 @@ def generator_report(gen: GeneratorParams | None = None):
     ``stated`` is the Table 2.4 / text value; ``derived`` follows from the
     geometry by the equation named. ``rel_diff = derived / stated - 1``.
     """
-    import pandas as pd
-
     g = gen or thesis_generator()
     n_turns = g.coil_length_m * g.coil_thickness_m * g.fill_factor / g.wire_area_m2  # (2.4.1)
     length_from_n = 2 * math.pi * g.mean_radius_m * n_turns  # (2.4.2)

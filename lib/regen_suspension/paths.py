@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
+import math
 import os
+import pickle
 import tempfile
 from importlib import metadata
 from pathlib import Path
@@ -150,8 +153,6 @@ def cached_pickle(path, compute, keep=lambda result: True):
     A damaged or foreign file is computed again, never trusted. While this process computes,
     another one asking for the same ``path`` waits for the file (:func:`computing`).
     """
-    import pickle
-
     path = Path(path)
 
     def stored():
@@ -198,9 +199,6 @@ def write_metrics(metrics_path, metrics: dict) -> Path | None:
 
     Written atomically; numpy scalars become plain numbers and NaN becomes null. Returns the path.
     """
-    import json
-    import math
-
     if not str(metrics_path):
         return None
 

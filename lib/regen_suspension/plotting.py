@@ -14,6 +14,9 @@ import numpy as np
 
 from . import dampers as D
 from .paths import check_formats
+from .roads import ISO8608_GD_N0_M3, N0_CYCLES_PER_M
+from .sweeps import curve
+
 
 STYLE = {
     "conventional": dict(color="black", ls="-", label="conventional (2.2.1)"),
@@ -133,8 +136,6 @@ def sweep_curves(sweeps: dict, column: str, ylabel: str, title: str, logy: bool 
 
 def speed_curves(table, road_name: str, column: str, ylabel: str, title: str, dampers=None):
     """One speed-sweep column against speed, one line per damper, for one road."""
-    from .sweeps import curve
-
     dnames = table.index.get_level_values("damper_name")
     roads = table.index.get_level_values("road_name")
     names = dampers or list(dict.fromkeys(dnames[roads == road_name]))
@@ -201,8 +202,6 @@ def psd_curves(psds: dict, column: str, ylabel: str, title: str, fmax: float = 3
 
 def road_psd(roads: dict, iso_classes=("A", "B", "C", "D", "E"), title="Road PSD: stand-in vs ISO 8608 (in place of Fig. 2.10)"):
     """Spatial displacement PSDs of random roads with the ISO 8608 class boundaries."""
-    from .roads import ISO8608_GD_N0_M3, N0_CYCLES_PER_M
-
     n = np.geomspace(0.01, 10, 400)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for c in iso_classes:

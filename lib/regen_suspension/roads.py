@@ -30,7 +30,7 @@ import csv
 import functools
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numba
@@ -39,6 +39,7 @@ from scipy import fft as sfft
 
 from .parameters import ParameterError, check_positive
 from .paths import data_dir
+
 
 N0_CYCLES_PER_M = 0.1  # ISO 8608 reference spatial frequency
 
@@ -360,8 +361,6 @@ class RandomRoad(Road):
 
     def with_(self, **changes) -> "RandomRoad":
         """Copy with changed fields (e.g. ``road.with_(road_factor=2)``)."""
-        from dataclasses import replace
-
         return replace(self, **changes)
 
 

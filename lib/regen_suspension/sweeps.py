@@ -7,18 +7,34 @@ parameters of each case are columns of its row.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
+import itertools
+import json
 import math
+import pickle
+import sys
 import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 
+import numba
 import numpy as np
 import pandas as pd
 
-from .dampers import Damper, as_damper, damper as damper_by_name, regenerative
+from . import vehicles as VH
+from .dampers import Damper, as_damper, regenerative
+from .dampers import damper as damper_by_name
 from .metrics import road_metrics, sine_metrics
-from .parameters import ParameterError, check_positive
-from .roads import Road, SineRoad
-from .simulation import THREADING_LAYER, prepare_case, run_many
+from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, check_positive,
+                         thesis_circuit, thesis_generator, thesis_vehicle)
+from .paths import cache_dir, cached_pickle, source_key, write_atomic
+from .roads import DEFAULT_STAND_IN, Road, SineRoad, city_road, offroad_road
+from .simulation import DT_MAX_S, THREADING_LAYER, prepare_case, run_many
+from .tracks import check_coherence
+from .vehicles import KINDS, PRESETS, SIZINGS
+
 
 SETTLE_S = 12.0  # sine: transient allowance before the measuring window (body mode decays ~1/(zeta w) < 1.5 s)
 
@@ -79,8 +95,6 @@ def sine_cases(freqs_hz, amplitude_m: float = 0.01, damper: Damper | str | None 
     ``settle_s`` (s) is left for the transient before the window; the sweeps keep the default 12 s.
     ``dt_max_s`` caps the automatic step (default :data:`regen_suspension.simulation.DT_MAX_S`).
     """
-    from .simulation import DT_MAX_S
-
     d = as_damper(damper) if damper is not None else regenerative()
     freqs = np.atleast_1d(np.asarray(freqs_hz, float))
     if freqs.size == 0:
@@ -157,11 +171,6 @@ def input_key(inputs) -> str:
     (numpy's default repr elides long arrays and rounds to 8 digits: two different measured
     profiles could share a key).
     """
-    import hashlib
-    import sys
-
-    from .paths import source_key
-
     with np.printoptions(threshold=sys.maxsize, floatmode="unique"):
         text = repr(inputs)
     return hashlib.sha256(f"{source_key()}|{text}".encode()).hexdigest()[:20]
@@ -169,8 +178,6 @@ def input_key(inputs) -> str:
 
 def _through_cache(kind: str, inputs, compute) -> pd.DataFrame:
     """``compute()``, kept as ``<cache_dir>/<kind>-<key>.pkl``; a frame with a failed case is not kept."""
-    from .paths import cache_dir, cached_pickle
-
     return cached_pickle(cache_dir() / f"{kind}-{input_key(inputs)}.pkl", compute,
                          keep=lambda df: bool((df["error"] == "").all()))
 
@@ -225,10 +232,6 @@ VEHICLE_DEFAULTS = {
 @functools.cache
 def _model_fields() -> dict:
     """{field name: parameter class name} of the vehicle, generator and circuit parameters a point may set."""
-    import dataclasses
-
-    from .parameters import CircuitParams, GeneratorParams, VehicleParams
-
     return {f.name: cls.__name__ for cls in (VehicleParams, GeneratorParams, CircuitParams)
             for f in dataclasses.fields(cls)}
 
@@ -237,8 +240,6 @@ def grid_points(grid) -> list[dict]:
     """The points of a grid: a dict of lists is their product (scalars are held fixed); a list of such
     dicts is the union of their products, in order. Every key is checked (:func:`check_point`).
     """
-    import itertools
-
     grids = [grid] if isinstance(grid, dict) else list(grid)
     if not grids or not all(isinstance(g, dict) for g in grids):
         raise ParameterError(f"grid = {grid!r}: must be a dict of lists, or a list of such dicts")
@@ -276,9 +277,6 @@ def check_point(point: dict) -> dict:
 
 
 def _check_vehicle(out: dict, fields: dict) -> dict:
-    from .tracks import check_coherence
-    from .vehicles import KINDS, PRESETS, SIZINGS
-
     if out["model"] not in KINDS:
         raise ParameterError(f"model = {out['model']!r}: must be one of {KINDS}")
     if out["preset"] not in PRESETS:
@@ -298,9 +296,6 @@ def _check_vehicle(out: dict, fields: dict) -> dict:
 
 def point_case(point: dict, record_dt_s: float = 1e-3):
     """The prepared case of one grid point (validated): a quarter-car Case or a vehicle's."""
-    from .parameters import thesis_circuit, thesis_generator, thesis_vehicle
-    from .roads import DEFAULT_STAND_IN, city_road, offroad_road
-
     pt = check_point(point)
     stand_in = pt["stand_in"] or DEFAULT_STAND_IN
     make = city_road if pt["road"] == "city" else (lambda f, n, s, si: offroad_road(n, s, si).scaled(f))
@@ -316,8 +311,6 @@ def point_case(point: dict, record_dt_s: float = 1e-3):
         d = damper_by_name(pt["damper"], policy, pt["re_ohm"])
         return prepare_case(road, d, pt["speed_kmh"], None, thesis_vehicle(**model["VehicleParams"]), gen, circ,
                             record_dt_s=record_dt_s)
-    from . import vehicles as VH
-
     sizing = pt.get("sizing", "units")
     if kind == "quarter":
         v = VH.preset_quarter(preset).replace(**model["VehicleParams"])
@@ -338,8 +331,6 @@ def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1
     task an executor runs on a chunk; ``numba_threads`` sets the compiled integrator's threads for
     this call (1 in executor workers, where the executor provides the parallelism).
     """
-    import numba
-
     if numba_threads is not None:
         numba.set_num_threads(max(1, min(int(numba_threads), numba.config.NUMBA_NUM_THREADS)))
     rows: list = [None] * len(points)
@@ -363,18 +354,11 @@ def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1
 
 def _chunk_key(points: list[dict], options: dict, source: str) -> str:
     """Name of a chunk's checkpoint: its points, the options and ``source`` (:func:`~regen_suspension.paths.source_key`)."""
-    import hashlib
-    import json
-
     text = json.dumps({"points": points, "options": options, "source": source}, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
 def _write_atomic_pickle(obj, path) -> None:
-    import pickle
-
-    from .paths import write_atomic
-
     write_atomic(path, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
 
 
@@ -384,8 +368,6 @@ def _is_dask_executor(executor) -> bool:
 
 def _check_executor(executor) -> None:
     """Refuse a process pool that forks after the compiled integrator's OpenMP threads started."""
-    from concurrent.futures import ProcessPoolExecutor
-
     if isinstance(executor, ProcessPoolExecutor):
         ctx = getattr(executor, "_mp_context", None)
         method = ctx.get_start_method() if ctx is not None else "fork"
@@ -413,7 +395,7 @@ def grid_sweep(grid, *, executor=None, chunk_size: int | None = None, checkpoint
     executor : concurrent.futures.Executor, optional
         Default: in this process, on the batched compiled integrator. Otherwise chunks of points are
         submitted to it: a ``ProcessPoolExecutor`` (with the 'spawn' start method), or a Dask
-        cluster's (:func:`dask_executor`). Results are bit-identical whatever runs them.
+        cluster's (:func:`regen_suspension.workflow.dask_workers.dask_executor`). Results are bit-identical whatever runs them.
     chunk_size : int, optional
         Points per task (and per checkpoint file). Default 32: about a second of work, far above a
         task's overhead on any executor.
@@ -430,8 +412,6 @@ def grid_sweep(grid, *, executor=None, chunk_size: int | None = None, checkpoint
     (empty when the point ran). A point that fails keeps its row; a chunk whose task fails (a lost
     worker) records the error in each of its rows, and the others go on.
     """
-    from pathlib import Path
-
     from tqdm.auto import tqdm
 
     points = grid_points(grid)
@@ -447,8 +427,6 @@ def grid_sweep(grid, *, executor=None, chunk_size: int | None = None, checkpoint
         folder.mkdir(parents=True, exist_ok=True)
     results: list = [None] * len(chunks)
     if folder is not None:
-        from .paths import source_key
-
         source = source_key()  # the package's source and data, read once per sweep
     files = [None if folder is None else folder / f"chunk-{_chunk_key(c, options, source)}.pkl" for c in chunks]
     todo = []
@@ -473,8 +451,6 @@ def grid_sweep(grid, *, executor=None, chunk_size: int | None = None, checkpoint
         else:
             _check_executor(executor)
             extra = {"pure": False} if _is_dask_executor(executor) else {}  # random inputs: never deduplicate
-            from concurrent.futures import as_completed
-
             futures = {executor.submit(run_points, chunks[i], **options, numba_threads=1, **extra): i for i in todo}
             try:
                 for fut in as_completed(futures):
@@ -538,18 +514,3 @@ def headline_metrics(roads: dict, damper, speed_kmh: float, *, generator=None) -
         for k in HEADLINE_RIDE:
             out[f"{tag}_{k}_rel_conventional"] = float(row[k] / base[k] - 1.0)
     return out
-
-
-def dask_executor(client, cache_root=None):
-    """A ``concurrent.futures`` executor on a Dask cluster, with its workers prepared for sweeps.
-
-    Registers :class:`regen_suspension._dask.NumbaWorkerSetup` on every worker (the compiled cache
-    keyed by the worker's own source, under ``cache_root`` if given, else where every process of the
-    package keeps it; the pinned threading layer; one compile or load per worker) and returns
-    ``client.get_executor(pure=False)``: tasks with random inputs must never be taken for one
-    another. Pass the result to :func:`grid_sweep`.
-    """
-    from ._dask import NumbaWorkerSetup
-
-    client.register_plugin(NumbaWorkerSetup(None if cache_root is None else str(cache_root)))
-    return client.get_executor(pure=False)

@@ -19,13 +19,15 @@ import numpy as np
 import pandas as pd
 
 from . import dampers as D
-from .metrics import road_psds
-from .parameters import generator_report, natural_frequencies_hz, thesis_circuit, thesis_generator, thesis_vehicle
-from .paths import source_key
+from .metrics import road_psds, steady_window
+from .parameters import (ParameterError, generator_report, natural_frequencies_hz, thesis_circuit, thesis_generator,
+                         thesis_vehicle)
+from .paths import cache_dir, cached_pickle, source_key
 from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, data_dir, ensemble_seeds,
                     offroad_road)
 from .simulation import simulate
 from .sweeps import curve, sine_sweep, speed_sweep
+
 
 SPEEDS_KMH = (10, 20, 30, 40, 50, 60, 70, 80)
 DAMPERS = ("conventional", "discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric")
@@ -196,8 +198,6 @@ def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
     data files, so any change to either recomputes. ``cache=False`` always computes. A notebook that
     asks while another process computes them waits for that file (:func:`~regen_suspension.paths.computing`).
     """
-    from .paths import cache_dir, cached_pickle
-
     if not cache:
         return Studies(stand_in=stand_in)
 
@@ -251,8 +251,6 @@ def inductance_study(freqs_hz=(1.0, 9.0), amplitude_m: float = 0.01, models=("n2
     the largest they reach in the steady state: in charging (at the smallest Re) and in shunt,
     separately in compression and in rebound (tau = L_e c / k^2 there, c the damping the law asks).
     """
-    from .metrics import steady_window
-
     g0 = thesis_generator()
     rb = thesis_circuit().battery_resistance_ohm
     rows = []
@@ -520,8 +518,6 @@ def chapter_table(table: pd.DataFrame, chapter: int) -> pd.DataFrame:
     Chapter 5 restates the conclusions with the literature numbers of chapter 1.
     """
     if chapter not in CHAPTER_SECTIONS:
-        from .parameters import ParameterError
-
         raise ParameterError(f"chapter = {chapter!r}: must be one of {tuple(CHAPTER_SECTIONS)}")
     sec = table["section"].astype(str)
     keep = np.zeros(len(table), bool)

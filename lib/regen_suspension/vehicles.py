@@ -24,10 +24,19 @@ import math
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
+import pandas as pd
 
+from . import simulation as S
 from .dampers import as_damper, regenerative
-from .parameters import G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive
-from .simulation import Case
+from .dampers import damper as damper_by_name
+from .metrics import road_metrics, wd_weighting, weighted_rms
+from .model import N_AUX, evaluate_body, pack_params
+from .parameters import (G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive,
+                         thesis_circuit, thesis_generator, thesis_vehicle)
+from .roads import MeasuredRoad, RandomRoad, SineRoad
+from .simulation import CHANNELS, Case, Run, SimulationError, divergence_message, run_cases
+from .tracks import TrackPair, check_coherence, wheel_roads
+
 
 KINDS = ("quarter", "half", "full")
 WHEELS = {"quarter": ("",), "half": ("f", "r"), "full": ("fl", "fr", "rl", "rr")}
@@ -280,8 +289,6 @@ def modes(model: VehicleModel, c_ns_per_m) -> "pd.DataFrame":
     ``dominant`` is the coordinate with the largest share of the mode's kinetic energy: ``z``,
     ``theta``, ``phi`` (body modes) or a wheel (``hop_fl``, ...).
     """
-    import pandas as pd
-
     a, _, _ = linear_matrices(model, c_ns_per_m)
     lam, vec = np.linalg.eig(a)
     nb = model.n_body
@@ -334,8 +341,6 @@ def _body_channel_names(kind: str):
 
 def channel_names(model: VehicleModel) -> list[str]:
     """Recorded channels of a vehicle run, in kernel order: the body's, then every wheel's with its suffix."""
-    from .simulation import CHANNELS
-
     wheel = [name for name, _ in CHANNELS[3:]]
     return _body_channel_names(model.kind) + [f"{c}_{w}" for w in model.wheels for c in wheel]
 
@@ -382,13 +387,9 @@ class VehicleCase(Case):
 
 
 def _as_pair(model: VehicleModel, road, coherence: str, right_phase_rad: float):
-    from .tracks import TrackPair, check_coherence
-
     if isinstance(road, TrackPair):
         return road
     check_coherence(coherence)
-    from .roads import MeasuredRoad, RandomRoad, SineRoad
-
     if isinstance(road, SineRoad):
         return TrackPair.sine(road, right_phase_rad)
     if isinstance(road, RandomRoad):
@@ -404,12 +405,6 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
             *, generator=None, circuit=None, coherence: str = "isotropic", right_phase_rad: float = 0.0,
             dt_s=None, record_from_s: float = 0.0, stride: int = 1, record_dt_s=None, name: str = ""):
     """Build one vehicle case (validated) without running it; see :func:`simulate`."""
-    from . import simulation as S
-    from .model import pack_params
-    from .parameters import thesis_circuit, thesis_generator
-    from .roads import SineRoad
-    from .tracks import wheel_roads
-
     if not isinstance(model, VehicleModel):
         raise ParameterError(f"model = {model!r}: must be a VehicleModel (see vehicle_preset())")
     if speed_kmh is None:
@@ -501,8 +496,6 @@ class VehicleRun:
 
     @property
     def df(self):
-        import pandas as pd
-
         if self._df is None:
             self._df = pd.DataFrame(self.records, columns=self.names, index=pd.Index(self.t, name="t_s"))
         return self._df
@@ -522,8 +515,6 @@ class VehicleRun:
 
     def corner(self, wheel: str):
         """Wheel ``wheel`` as a quarter-car :class:`~regen_suspension.simulation.Run`."""
-        from .simulation import Case, Run
-
         if wheel not in self.model.wheels:
             raise ParameterError(f"wheel = {wheel!r}: must be one of {self.model.wheels}")
         if wheel not in self._corners:
@@ -560,10 +551,6 @@ class VehicleRun:
         * totals: ``total_energy_wh_per_km`` (all wheels), ``energy_wh_per_km_per_damper``,
           ``energy_wh_per_km_per_tonne`` (of the model's total mass), ``total_mean_pod_w``.
         """
-        import pandas as pd
-
-        from .metrics import road_metrics, weighted_rms, wd_weighting
-
         i0 = int(np.searchsorted(self.t, self.t[0] + settle_s - 0.25 * self.case.dt_s))
         acc = self.body("acc")[i0:]
         out = {}
@@ -655,8 +642,6 @@ def simulate(model: VehicleModel, road, damper=None, speed_kmh: float | None = N
     ParameterError
         Bad input, named. SimulationError: the run diverged.
     """
-    from .simulation import SimulationError, divergence_message, run_cases
-
     case = prepare(model, road, damper, speed_kmh, duration_s, **kw)
     (_, rec, status), = run_cases([case], memory_mb=1e9)
     if status >= 0:
@@ -764,9 +749,7 @@ def vehicle_damper(model, name: str, policy: str = "feasible", re_ohm: float | N
 
     A fixed-Re damper is not scaled (its force follows from the generator, see :func:`sized_generator`).
     """
-    from .dampers import damper
-
-    d = damper(name, policy, re_ohm)
+    d = damper_by_name(name, policy, re_ohm)
     s = preset_law_scale(model)
     if d.kind == 2 or abs(s - 1.0) < 1e-12:  # KIND_FIXED_RE
         return d
@@ -783,8 +766,6 @@ def sized_generator(model, generator=None):
     velocity grows by s, so the charging threshold velocity E_ch/k falls by s. The coil mass grows
     with L as well.
     """
-    from .parameters import thesis_generator
-
     g = generator or thesis_generator()
     s = preset_law_scale(model)
     if abs(s - 1.0) < 1e-12:
@@ -814,8 +795,6 @@ def run_all(cases) -> list:
 
     Raises SimulationError naming the first case that diverged.
     """
-    from .simulation import SimulationError, divergence_message, run_cases
-
     out = [None] * len(cases)
     for idx, rec, status in run_cases(list(cases)):
         if status >= 0:
@@ -830,8 +809,6 @@ def preset_quarter(name: str = "thesis_car") -> VehicleParams:
     These are the corners the presets are built from (each full car's corners differ only by their
     static share of the body).
     """
-    from .parameters import thesis_vehicle
-
     if name not in PRESETS:
         raise ParameterError(f"preset = {name!r}: must be one of {tuple(PRESETS)}")
     if name == "thesis_car":
@@ -859,8 +836,6 @@ def sized_circuit(model, generator=None, circuit=None, sizing: str = "coil"):
 
     Returns ``(generator, circuit, n_units)``.
     """
-    from .parameters import thesis_circuit, thesis_generator
-
     if sizing not in SIZINGS:
         raise ParameterError(f"sizing = {sizing!r}: must be one of {SIZINGS}")
     g = generator or thesis_generator()
@@ -884,8 +859,6 @@ def make_rhs(case):
 
     Raises ParameterError from ``f`` when ``y`` has the wrong length.
     """
-    from .model import N_AUX, evaluate_body
-
     p = case.wheel_params.copy()
     geo = np.ascontiguousarray(case.geometry[:, :3])
     shifts = case.geometry[:, 3].copy()

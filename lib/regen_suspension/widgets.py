@@ -31,13 +31,14 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from . import dampers as D
+from . import dampers as D, vehicles as VH
 from .circuit import charging_threshold_mps, fixed_re_force, required_re
 from .metrics import road_metrics, road_psds, transmissibilities
 from .parameters import thesis_circuit, thesis_generator
 from .roads import city_road, iso8608_road, offroad_road
 from .simulation import Run, SimulationError, divergence_message, prepare_case, run_cases
 from .sweeps import sine_cases
+
 
 DAMPER_CHOICES = ("conventional", "discontinuous_asymmetric", "continuous_asymmetric", "continuous_symmetric", "fixed_re")
 GENERATOR_CHOICES = DAMPER_CHOICES[1:]  # the dampers with a generator
@@ -494,8 +495,6 @@ VEHICLE_RUN_S = 30.0  # the vehicle panel's runs: 30 s of a full car (four wheel
 
 def vehicle_by_choice(choice: str, seat_fraction: float):
     """The full car a panel's vehicle dropdown names, its seat ``seat_fraction`` of the wheelbase ahead of the rear axle."""
-    from . import vehicles as VH
-
     model = VH.vehicle_preset(choice.replace(" ", "_"), "full")
     return model.with_seat(x_m=-model.b_m + seat_fraction * model.wheelbase_m)
 
@@ -534,16 +533,12 @@ class VehiclePanel(Panel):
     sizing = "units"
 
     def hints(self, v):
-        from . import vehicles as VH
-
         n = VH.sized_circuit(vehicle_by_choice(v["vehicle"], v["seat_fraction"]), sizing=self.sizing)[2]
         return {"seat_fraction": "0: over the rear axle, 1: over the front axle",
                 "vehicle": f"law scaled to the vehicle; {n} thesis generator{'s' if n > 1 else ''} side by side "
                            "per wheel"}
 
     def compute(self, v):
-        from . import vehicles as VH
-
         model = vehicle_by_choice(v["vehicle"], v["seat_fraction"])
         d = VH.vehicle_damper(model, v["damper"], re_ohm=v["re_ohm"] if v["damper"] == "fixed_re" else None)
         g, c, _n = VH.sized_circuit(model, thesis_generator(flux_density_t=v["flux_density_t"]), sizing=self.sizing)

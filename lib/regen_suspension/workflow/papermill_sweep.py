@@ -1,6 +1,6 @@
 """Papermill sweeps: one chapter notebook over a grid of its parameters (``make sweep SPEC=...``).
 
-``python -m regen_suspension.sweep SPEC.yaml [--workers N]`` runs every case of the spec, each in its
+``python -m regen_suspension.workflow.papermill_sweep SPEC.yaml [--workers N]`` runs every case of the spec, each in its
 own kernel, and writes into the spec's output folder::
 
     results.csv                 one row per case: case_id, parameters, metrics, status, error,
@@ -25,7 +25,7 @@ The spec (YAML, read with ``yaml.safe_load``)::
     timeout_s: 1800                    # optional, per cell
 
 Before anything runs every case is checked against the notebook's ``parameters`` cell
-(:func:`regen_suspension.batch.validate`): a misspelt name, a wrong type or a value out of range
+(:func:`regen_suspension.workflow.batch.validate`): a misspelt name, a wrong type or a value out of range
 stops the sweep with a message naming it. ``out_dir`` and ``metrics_path`` are set by the runner.
 
 A case is identified by a hash of its parameters, the notebook's content and ``cells``: a rerun of
@@ -40,25 +40,31 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import itertools
 import json
 import os
 import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+import pandas as pd
+
+from ..parameters import ParameterError
+from ..paths import repo_root, writable_dir, write_atomic
 from .batch import NOTEBOOK_DIR, ParameterNameError, validate
-from .parameters import ParameterError
-from .paths import repo_root, writable_dir, write_atomic
+from .papermill_case import trimmed
 
 SPEC_KEYS = ("notebook", "output", "parameters", "rows", "workers", "cells", "kernel", "timeout_s")
 RUNNER_PARAMETERS = ("out_dir", "metrics_path")
 CELLS = ("all", "headline")
 METRICS_TAG = "metrics"
 MAX_RETRIES = 2  # kernel start-up failures only
-CHILD = Path(__file__).with_name("_sweep_child.py")  # runs one case; its exit status 75 = the kernel did not start
+CHILD = Path(__file__).with_name("papermill_case.py")  # runs one case; its exit status 75 = the kernel did not start
 EXIT_KERNEL_START = 75
 
 
@@ -85,7 +91,6 @@ def _resolve(base: Path, p) -> Path:
 
 def load_spec(path) -> Spec:
     """Read and check a sweep spec; every case is validated against the notebook's parameters cell."""
-    import itertools
 
     import yaml
 
@@ -155,7 +160,6 @@ def load_spec(path) -> Spec:
 
 def _trimmed(notebook: Path) -> dict:
     """The notebook's JSON up to and including its first cell tagged ``metrics``."""
-    from ._sweep_child import trimmed
 
     try:
         return trimmed(Path(notebook))
@@ -174,7 +178,6 @@ def case_id(params: dict, notebook: Path, cells: str = "all") -> str:
 
 def provenance() -> dict:
     """The package version and the git commit (``+dirty`` when lib/ or notebooks/ have uncommitted changes)."""
-    from importlib.metadata import PackageNotFoundError, version
 
     try:
         ver = version("regen-suspension")
@@ -242,7 +245,6 @@ def _load_status(folder: Path) -> dict | None:
 
 def results_table(spec: Spec, ids: list[str]):
     """The sweep's results, one row per case of the spec (cases not run yet have status 'missing')."""
-    import pandas as pd
 
     rows = []
     for params, cid in zip(spec.cases, ids):
@@ -265,7 +267,6 @@ def _write_results(spec: Spec, ids: list[str]):
 
 def run_sweep(spec: Spec, workers: int | None = None, progress: bool = True, log=print):
     """Run the cases of ``spec`` that are missing or failed; returns the results DataFrame."""
-    from concurrent.futures import ThreadPoolExecutor, as_completed
 
     from tqdm.auto import tqdm
 
@@ -307,7 +308,7 @@ def run_sweep(spec: Spec, workers: int | None = None, progress: bool = True, log
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m regen_suspension.sweep",
+    ap = argparse.ArgumentParser(prog="python -m regen_suspension.workflow.papermill_sweep",
                                  description="run a chapter notebook over a grid of parameters (papermill)")
     ap.add_argument("spec", nargs="?", help="the sweep's YAML spec (see notebooks/sweeps/)")
     ap.add_argument("--workers", type=int, default=None, help="cases run at once (default: spec, else the cores)")

@@ -1,6 +1,6 @@
 """Batch runs of the chapter notebooks with papermill (``make run``).
 
-``python -m regen_suspension.batch --out runs`` executes every chapter
+``python -m regen_suspension.workflow.batch --out runs`` executes every chapter
 notebook with its default parameters (or ``-p name value`` overrides) and
 writes, under ``--out``:
 
@@ -31,17 +31,32 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import multiprocessing
 import os
+import re
 import shutil
+import subprocess
 import sys
+import tempfile
 import time
 import uuid
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+import nbformat
+import pandas as pd
 from jupyter_client.manager import KernelManager
 from jupyter_core.paths import jupyter_runtime_dir
 
-from .paths import check_formats, notebook_dir
+from ..dampers import damper as damper_by_name
+from ..dampers import fixed_re
+from ..design import design_grid
+from ..parameters import ParameterError, check_finite, check_positive, thesis_generator
+from ..paths import check_formats, notebook_dir, runs_dir, writable_dir
+from ..roads import city_road
+from ..simulation import check_input_frequency
+from ..thesis import format_table
+from ..vehicles import vehicle_preset
 
 NOTEBOOK_DIR = notebook_dir()
 CHAPTERS = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary",
@@ -79,16 +94,12 @@ def notebook_parameters(path) -> dict:
 
 
 def _check_speed(v):
-    from .parameters import check_positive
-    from .roads import city_road
-    from .simulation import check_input_frequency
 
     s = check_positive("speed_kmh", v, "vehicle speed, km/h")
     check_input_frequency(city_road().max_input_frequency_hz(s / 3.6), f"speed_kmh = {s:g} on the stand-in roads")
 
 
 def _check_formats(v):
-    from .parameters import ParameterError
 
     try:
         check_formats(v)
@@ -98,12 +109,6 @@ def _check_formats(v):
 
 def _range_checks() -> dict:
     """{parameter: check} - each builds the package's own objects, so the limits are the model's."""
-    from .dampers import damper as damper_by_name
-    from .design import design_grid
-    from .dampers import fixed_re
-    from .parameters import thesis_generator
-    from .roads import city_road
-    from .vehicles import vehicle_preset
 
     return {
         "speed_kmh": _check_speed,
@@ -121,7 +126,6 @@ def _range_checks() -> dict:
 
 
 def _check_seat_fraction(v) -> None:
-    from .parameters import ParameterError, check_finite
 
     if not 0.0 <= check_finite("seat_fraction", v, "seat position along the wheelbase, -") <= 1.0:
         raise ParameterError(f"seat_fraction = {v!r}: must be in [0, 1] (0 over the rear axle, 1 over the front axle)")
@@ -129,7 +133,6 @@ def _check_seat_fraction(v) -> None:
 
 def _coerce(name: str, value, default):
     """``value`` with the type of ``default``; a ParameterError names the parameter otherwise."""
-    from .parameters import ParameterError
 
     kind = type(default)
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
@@ -199,7 +202,7 @@ def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bo
     ``staging``, whose files will be moved to ``final``; every path the notebook shows is given
     as where the file will be.
     """
-    import papermill as pm
+    import papermill as pm  # papermill, nbclient and nbconvert load in seconds: only where a notebook runs
 
     params = validate(notebook, dict(parameters or {}))
     out = Path(output)
@@ -234,7 +237,6 @@ def export_html(executed) -> Path:
     the notebooks' markdown has no LaTeX (the figures' math is drawn by matplotlib).
     """
     import jinja2
-    import nbformat
     from nbconvert import HTMLExporter
 
     nb = nbformat.read(str(executed), as_version=4)
@@ -304,8 +306,6 @@ def run_chapters(names, out: Path, params: dict, workers: int | None = None) -> 
     The chapters are independent: each writes through its own staging folder (:func:`run_chapter`).
     Prints each one's line as it finishes; returns ``(name, ok)`` in the order of ``names``.
     """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     n = min(len(names), workers or min(MAX_WORKERS, os.cpu_count() or 1))
     done = {}
@@ -338,7 +338,6 @@ def _signature(cell, out_dir: str) -> list:
 
     Removed: widget model ids, object addresses, pandas Styler ids and the run's own output folder.
     """
-    import re
 
     def clean(data):
         text = data if isinstance(data, str) else "".join(data) if isinstance(data, list) else json.dumps(data)
@@ -369,7 +368,6 @@ def first_effect(notebook, name: str, value, baseline, out_dir, baseline_out_dir
     one-line description naming the cell by its index in ``notebook``, or None when no output
     changed: then the parameter does nothing in this notebook.
     """
-    import nbformat
     from nbclient import NotebookClient
     from papermill.execute import prepare_notebook_metadata
     from papermill.iorw import load_notebook_node
@@ -414,7 +412,6 @@ def first_effect(notebook, name: str, value, baseline, out_dir, baseline_out_dir
 
 def committed_state_problems(notebook) -> list[str]:
     """What a committed notebook holds beyond its stored checked outputs (empty: it is clean)."""
-    import nbformat
 
     nb = nbformat.read(str(notebook), as_version=4)
     problems = []
@@ -435,9 +432,7 @@ def committed_state_problems(notebook) -> list[str]:
 
 def _committed(notebook, reference=None):
     """The committed notebook: ``reference``, else git HEAD's ``notebook``; None where there is none."""
-    import subprocess
 
-    import nbformat
 
     if reference is not None:
         text = Path(reference).read_text(encoding="utf-8")
@@ -461,7 +456,6 @@ def strip(notebook, reference=None) -> int:
     matches gets the committed outputs back; an edited checked cell is emptied (``--refresh-checked``
     re-creates it). Returns the number of checked cells restored.
     """
-    import nbformat
 
     committed = _committed(notebook, reference)
     nb = nbformat.read(str(notebook), as_version=4)
@@ -495,9 +489,7 @@ def refresh_checked_outputs(notebook) -> int:
     widgets) is stripped, so git holds no executed results. Returns the number
     of checked cells.
     """
-    import tempfile
 
-    import nbformat
 
     src = Path(notebook)
     with tempfile.TemporaryDirectory() as d:
@@ -557,8 +549,6 @@ def main(argv=None) -> int:
         for name in names:
             print(f"{name}: {refresh_checked_outputs(NOTEBOOK_DIR / f'{name}.ipynb')} checked cells stored")
         return 0
-    from .parameters import ParameterError
-    from .paths import runs_dir, writable_dir
 
     out = Path(args.out).resolve() if args.out else runs_dir()
     params = {k: _value(v) for k, v in args.parameter}
@@ -584,9 +574,7 @@ def main(argv=None) -> int:
     shutil.rmtree(out / ".staging", ignore_errors=True)
     table = out / "thesis_comparison.csv"
     if "05_feasibility_summary" in names and table.is_file() and "05_feasibility_summary" not in failed:
-        import pandas as pd
 
-        from .thesis import format_table
 
         print("\nThesis vs workbook at the thesis's parameters (relative difference = workbook / thesis - 1)")
         print(format_table(pd.read_csv(table, index_col=0)))

@@ -1,4 +1,4 @@
-"""One case of a papermill sweep, run as a script in its own process (see :mod:`regen_suspension.sweep`).
+"""One case of a papermill sweep, run as a script in its own process (see :mod:`regen_suspension.workflow.papermill_sweep`).
 
 Run by path, not with ``-m``: importing the package would load numba, scipy and pandas, which this
 process does not need (the kernel it starts imports what the notebook uses). It uses only the
@@ -64,7 +64,7 @@ def main(job_file: str) -> int:
     import papermill as pm
     from jupyter_client.manager import KernelManager
 
-    class IPCKernelManager(KernelManager):  # as regen_suspension.batch's (this script cannot import the package)
+    class IPCKernelManager(KernelManager):  # as regen_suspension.workflow.batch's (this script cannot import the package)
         def __init__(self, **kwargs):
             kwargs.setdefault("transport", "ipc")
             super().__init__(**kwargs)

@@ -1,11 +1,14 @@
-"""Dask workers for :func:`regen_suspension.sweeps.grid_sweep` (imported only when Dask is used)."""
+"""Dask workers for :func:`regen_suspension.sweeps.grid_sweep`: ``grid_sweep(grid, executor=dask_executor(client))``."""
 from __future__ import annotations
 
 import os
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from . import jit_cache
+import numba
+
+from .. import integrator, jit_cache, unrolled
+from ..sweeps import run_points
 
 
 class NumbaWorkerSetup(WorkerPlugin):
@@ -32,8 +35,6 @@ class NumbaWorkerSetup(WorkerPlugin):
         os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
         if self.cache_root is not None:
             jit_cache.relocate(self.cache_root)
-        from .sweeps import run_points
-
         run_points([{"speed_kmh": 50.0, "length_m": 100.0}], numba_threads=1)  # compile or load, once
 
 
@@ -45,10 +46,6 @@ def worker_state() -> dict:
     ``cache_misses`` count, over the same functions, the signatures loaded from the compiled cache
     and those compiled here.
     """
-    import numba
-
-    from . import integrator, unrolled
-
     batches = {f"batch_{nb}_{nw}": fn for (nb, nw), fn in unrolled.batches().items()} | {"generic": integrator.run_batch}
     used = {k: fn for k, fn in batches.items() if fn.signatures}
     return {"code_key": jit_cache.CODE_KEY, "compiled_dir": str(jit_cache.compiled_dir()),
@@ -58,3 +55,16 @@ def worker_state() -> dict:
             "cache_hits": sum(sum(fn._cache_hits.values()) for fn in used.values()),
             "cache_misses": sum(sum(fn._cache_misses.values()) for fn in used.values()),
             "pid": os.getpid()}
+
+
+def dask_executor(client, cache_root=None):
+    """A ``concurrent.futures`` executor on a Dask cluster, with its workers prepared for sweeps.
+
+    Registers :class:`NumbaWorkerSetup` on every worker (the compiled cache
+    keyed by the worker's own source, under ``cache_root`` if given, else where every process of the
+    package keeps it; the pinned threading layer; one compile or load per worker) and returns
+    ``client.get_executor(pure=False)``: tasks with random inputs must never be taken for one
+    another. Pass the result to :func:`~regen_suspension.sweeps.grid_sweep`.
+    """
+    client.register_plugin(NumbaWorkerSetup(None if cache_root is None else str(cache_root)))
+    return client.get_executor(pure=False)

@@ -48,7 +48,7 @@ panel_update_max_s
     the redraw; ``panel_update_detail`` has every move. The browser test adds
     the comm round trip and the image decode on top.
 bad_parameter_exit_s
-    ``python -m regen_suspension.batch -p speed_kmh -5`` in a fresh process:
+    ``python -m regen_suspension.workflow.batch -p speed_kmh -5`` in a fresh process:
     start-up, import, validation, one-line error.
 guard_refusal_s, guard_refusal_peak_mb
     ``simulate(SineRoad(0.01, 1e6))``, refused by the input-frequency limit:
@@ -60,9 +60,9 @@ library_sweep_points_per_s
     metrics and the case set-up).
 dask_vs_serial_ratio
     The same sweep on a ``dask.distributed.LocalCluster`` of 2 worker processes x 1 thread
-    (:func:`regen_suspension.sweeps.dask_executor`, chunks of 16, workers warm) over the in-process time.
+    (:func:`regen_suspension.workflow.dask_workers.dask_executor`, chunks of 16, workers warm) over the in-process time.
 papermill_overhead_s_per_case
-    ``python -m regen_suspension.sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
+    ``python -m regen_suspension.workflow.papermill_sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
     8 speeds) with 4 workers: the mean per case of its wall time minus the notebook's own compute
     (the sum of its cells' run times): process and kernel start-up, parameter injection, writing.
 unrolled_speedup, unrolled_speedup_detail
@@ -88,9 +88,24 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from scipy.integrate import solve_ivp
+
+import regen_suspension as rs
+from .. import dampers as D
+from .. import sweeps, vehicles
+from ..dampers import regenerative
+from ..integrator import _record
+from ..metrics import sine_metrics
+from ..model import make_rhs, pack_params
+from ..roads import SineRoad, city_road
+from ..simulation import N_CH, Run, prepare_case, run_batches, run_cases
+from ..sweeps import sine_duration_s
+from ..widgets import EnergyPanel, ForceVelocityPanel, RidePanel, VehiclePanel
 
 TARGETS = {
     "sine_sweep_s": ("<=", 2.0),
@@ -127,14 +142,7 @@ def _median_time(fn, reps=3):
 
 def _reference_metrics(freq_hz, method, **tol):
     """Sine metrics of the same case integrated by solve_ivp, sampled on the kernel's grid."""
-    from scipy.integrate import solve_ivp
 
-    from .metrics import sine_metrics
-    from .model import make_rhs
-    from .roads import SineRoad
-    from .simulation import Run, prepare_case
-    from .sweeps import sine_duration_s
-    from . import dampers as D
 
     dur = sine_duration_s(freq_hz)
     road = SineRoad(0.01, freq_hz)
@@ -151,8 +159,6 @@ def _reference_metrics(freq_hz, method, **tol):
 
 def _records_from_states(case, states):
     """Recorded channels for given states, through the same compiled output function."""
-    from .integrator import _record
-    from .simulation import N_CH
 
     xo, vo = case.inputs()
     out = np.empty((states.shape[0], N_CH))
@@ -165,11 +171,7 @@ def _records_from_states(case, states):
 
 def _baseline_s_per_case(freqs=(1.0, 9.0, 15.0)):
     """solve_ivp RK45 on the plain-Python right-hand side, 20 s each."""
-    from scipy.integrate import solve_ivp
 
-    from .model import make_rhs, pack_params
-    from .roads import SineRoad
-    from . import dampers as D
 
     times = []
     p = pack_params(damper=D.regenerative())
@@ -202,7 +204,6 @@ def _warmup_cold() -> float:
 
 def _panel_moves() -> list[dict]:
     """Every enabled slider of every panel moved once to its far end: the callback's time."""
-    from .widgets import EnergyPanel, ForceVelocityPanel, RidePanel
 
     moves = []
     for cls in (ForceVelocityPanel, RidePanel, EnergyPanel):
@@ -225,8 +226,6 @@ LIBRARY_GRID = {"speed_kmh": [40.0, 60.0], "damper": "fixed_re", "re_ohm": list(
 
 def _sweep_keys() -> dict:
     """library_sweep_points_per_s, library_sweep_integrate_s, dask_vs_serial_ratio, papermill_overhead_s_per_case."""
-    from . import sweeps
-    from .simulation import run_batches
 
     out = {}
     n = len(sweeps.grid_points(LIBRARY_GRID))
@@ -237,17 +236,18 @@ def _sweep_keys() -> dict:
     out["library_sweep_integrate_s"] = _median_time(lambda: [None for _ in run_batches(cases)])
     out["library_sweep_s"] = serial
 
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # optional: only the Dask keys need it
+
+    from .dask_workers import dask_executor
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             Client(cl) as client:
-        ex = sweeps.dask_executor(client)  # the workers load the compiled cache the serial sweep filled
+        ex = dask_executor(client)  # the workers load the compiled cache the serial sweep filled
         sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16, progress=False)  # warm the workers
         out["dask_sweep_s"] = _median_time(lambda: sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16,
                                                                      progress=False))
     out["dask_vs_serial_ratio"] = out["dask_sweep_s"] / serial
 
-    import pandas as pd
 
     with tempfile.TemporaryDirectory() as d:
         spec = Path(d) / "bench.yaml"
@@ -257,7 +257,7 @@ def _sweep_keys() -> dict:
                         "parameters:\n"
                         "  speed_kmh: [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]\n")
         t = time.perf_counter()
-        res = subprocess.run([sys.executable, "-m", "regen_suspension.sweep", str(spec), "--workers", "4",
+        res = subprocess.run([sys.executable, "-m", "regen_suspension.workflow.papermill_sweep", str(spec), "--workers", "4",
                               "--no-progress"], capture_output=True, text=True)
         wall = time.perf_counter() - t
         if res.returncode != 0:
@@ -271,10 +271,6 @@ def _sweep_keys() -> dict:
 
 def _unrolled_keys() -> dict:
     """unrolled_speedup and its detail: generic over unrolled integration time on three figures."""
-    from . import sweeps, vehicles
-    from .dampers import regenerative
-    from .roads import city_road
-    from .simulation import prepare_case, run_cases
 
     city = city_road()
     figures = {
@@ -294,8 +290,6 @@ def _unrolled_keys() -> dict:
 
 
 def run_benchmark() -> dict:
-    import regen_suspension as rs
-    from . import dampers as D
 
     out: dict = {}
     out["warmup_s"] = _warmup_cold()
@@ -335,7 +329,6 @@ def run_benchmark() -> dict:
 
     out["road_case_s"] = _median_time(road)
 
-    from . import vehicles
 
     car = vehicles.thesis_car("full")
     vehicles.simulate(car, city, D.regenerative(), 50.0, 1.0)
@@ -364,7 +357,6 @@ def run_benchmark() -> dict:
     out.update(_sweep_keys())
     out.update(_unrolled_keys())
 
-    from .widgets import EnergyPanel
 
     panel = EnergyPanel(damper="fixed_re")
     values = iter([30.0, 50.0, 70.0, 90.0])
@@ -377,7 +369,6 @@ def run_benchmark() -> dict:
     out["panel_update_detail"] = _panel_moves()
     out["panel_update_max_s"] = max(m["update_s"] for m in out["panel_update_detail"])
 
-    from .widgets import VehiclePanel
 
     vpanel = VehiclePanel()
     speeds = iter([40.0, 60.0, 45.0, 55.0])
@@ -390,13 +381,12 @@ def run_benchmark() -> dict:
 
     t = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
-        res = subprocess.run([sys.executable, "-m", "regen_suspension.batch", "--out", d, "-p", "speed_kmh", "-5"],
+        res = subprocess.run([sys.executable, "-m", "regen_suspension.workflow.batch", "--out", d, "-p", "speed_kmh", "-5"],
                              capture_output=True, text=True)
     out["bad_parameter_exit_s"] = time.perf_counter() - t
     if res.returncode != 2:
         raise RuntimeError(f"bad parameter was not refused: rc {res.returncode}, {res.stderr}")
 
-    import tracemalloc
 
     tracemalloc.start()
     t = time.perf_counter()
