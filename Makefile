@@ -27,12 +27,13 @@ sweep: $(STAMP)
 strip: $(STAMP)
 	$(BIN)/python -m regen_suspension.workflow.batch --strip
 
+# both cores: the chapter notebooks (and the tests that read their run) in one worker, the rest in the other
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest
+	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --dist loadgroup
 
 # the fast tier for day-to-day work: everything but the tests marked slow (notebooks, batch, browser)
 test-fast: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -m "not slow"
+	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 -m "not slow"
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m regen_suspension.workflow.bench --out $(OUT)/bench.json

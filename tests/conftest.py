@@ -29,12 +29,18 @@ if "REGEN_RUNS_DIR" not in os.environ:  # set before nbval starts the notebooks'
     os.environ["REGEN_RUNS_DIR"] = _TMP_RUNS
 else:
     _TMP_RUNS = None
+if os.environ.get("PYTEST_XDIST_WORKER"):  # a worker of make test's two: a runs folder of its own in the session's
+    _own = Path(os.environ["REGEN_RUNS_DIR"]) / os.environ["PYTEST_XDIST_WORKER"]
+    _own.mkdir(parents=True, exist_ok=True)
+    os.environ["REGEN_RUNS_DIR"] = str(_own)
 
 import regen_suspension as rs  # noqa: E402
 
 
 #: test files that run notebooks or a browser: all of their tests are in the slow tier
 SLOW_FILES = {"test_notebook_outputs.py", "test_browser.py"}
+#: test files that read the chapter notebooks' nbval run: the same worker as the notebooks
+CHAPTER_FILES = {"test_notebook_outputs.py"}
 #: where the chapter notebooks' nbval run is kept as ``make run`` would write it
 CHAPTER_RUNS = Path(os.environ["REGEN_RUNS_DIR"]) / "chapters"
 _CELLS = {}  # nbval's notebook collector -> its cell items, in order
@@ -47,10 +53,17 @@ def _is_cell(item) -> bool:
 
 
 def pytest_collection_modifyitems(config, items):
-    """The slow tier (``pytest -m slow``; ``make test-fast`` leaves it out): nbval's notebook cells and SLOW_FILES."""
+    """The slow tier (``pytest -m slow``; ``make test-fast`` leaves it out): nbval's notebook cells and SLOW_FILES.
+
+    Under ``pytest -n 2 --dist loadgroup`` (``make test``) the notebooks' cells and the tests that read
+    their run (:data:`CHAPTER_FILES`) are one group, run in order by one worker; the other tests share
+    the other worker.
+    """
     for item in items:
         if item.path.suffix == ".ipynb" or item.path.name in SLOW_FILES:
             item.add_marker(pytest.mark.slow)
+        if item.path.suffix == ".ipynb" or item.path.name in CHAPTER_FILES:
+            item.add_marker(pytest.mark.xdist_group("chapters"))
         if _is_cell(item):
             _CELLS.setdefault(item.parent, []).append(item)
     if _CELLS and not config.pluginmanager.has_plugin("regen-chapter-run"):
