@@ -414,7 +414,7 @@ def test_kernel_matches_solve_ivp_on_the_same_rhs(kind):
     damper = rs.regenerative("continuous_symmetric")
     case = V.prepare(model, sine, damper, 40.0, 3.0, right_phase_rad=1.0)
     run = V.simulate(model, sine, damper, 40.0, 3.0, right_phase_rad=1.0)
-    f = V.make_rhs(case)
+    f = rs.make_rhs(case)
     sol = solve_ivp(f, (0, 3.0), case.y0, method="DOP853", rtol=1e-11, atol=1e-13, t_eval=run.t)
     nb = model.n_body
     for q in range(2 * nb):
@@ -471,3 +471,49 @@ def test_the_vehicle_panel_runs_the_sizing_its_hint_names():
     assert panel.result["metrics"]["total_energy_wh_per_km"] == runs["units"] != runs["coil"]
     panel.controls["vehicle"].value = "thesis car"
     assert "1 thesis generator side by side per wheel" in panel.notes["vehicle"].value
+
+
+def test_one_make_rhs_for_every_model_and_the_quarter_car_is_one_of_them():
+    # make_rhs(case) of a quarter-car case and make_rhs(p, xo, vo) of its parameter vector are the
+    # same function: the same evaluate_body with one body coordinate over one wheel
+    sine = rs.SineRoad(0.01, 2.0)
+    case = rs.simulation.prepare_case(sine, rs.regenerative("continuous_symmetric"), None, 2.0)
+    f_case = rs.make_rhs(case)
+    f_p = rs.make_rhs(case.p, *sine.functions())
+    y = np.array([0.003, -0.05, 0.001, 0.2, 0.0])
+    for t in (0.0, 0.137, 1.3):
+        assert np.array_equal(f_case(t, y), f_p(t, y))
+    assert case.state_layout == rs.STATE_LAYOUT
+    with pytest.raises(rs.ParameterError, match="road displacement and rate"):
+        rs.make_rhs(case.p)
+
+
+def test_every_model_has_the_same_guards(city):
+    car = V.thesis_car("full")
+    with pytest.raises(rs.ParameterError, match="max_input_hz = 500 Hz"):
+        V.prepare(car, rs.SineRoad(0.01, 1e6), rs.regenerative(), 40.0, 1.0)
+    with pytest.raises(rs.ParameterError, match="max_input_hz = 5 Hz"):
+        V.prepare(car, rs.SineRoad(0.01, 8.0), rs.regenerative(), 40.0, 1.0, max_input_hz=5.0)
+    with pytest.raises(rs.ParameterError, match="more than max_memory_mb = 1"):
+        V.prepare(car, city, rs.regenerative(), 50.0, 60.0, max_memory_mb=1.0)
+    with pytest.raises(rs.ParameterError, match="speed_kmh = '50': must be a number"):
+        V.prepare(car, city, rs.regenerative(), "50", 1.0)
+    fine = V.prepare(car, city, rs.regenerative(), 50.0, 1.0, dt_max_s=2e-4)
+    assert fine.dt_s <= 2e-4
+
+
+def test_the_quarter_car_run_is_its_own_corner_and_balances_like_a_vehicle(city):
+    run = rs.simulate(city, rs.regenerative(), 50.0, 10.0)
+    assert run.wheels == ("",) and run.corner("") is run
+    with pytest.raises(rs.ParameterError, match="one wheel"):
+        run.corner("fl")
+    b = run.energy_balance()
+    # the balance of every model, summed over corners with the body's kinetic energy, is for the
+    # quarter car the quarter car's own formula, term by term (the same operations in the same order)
+    c, v, t = run.cols, run.vehicle, run.t
+    stored = (0.5 * v.ms_kg * c["vs_mps"] ** 2 + 0.5 * v.mu_kg * c["vu_mps"] ** 2 + 0.5 * v.ks_n_per_m * c["z_m"] ** 2
+              + 0.5 * v.kt_n_per_m * (c["xu_m"] - c["road_m"]) ** 2)
+    assert b == {"road_work_j": float(np.trapezoid(-c["tyre_dyn_n"] * c["road_mps"], t)),
+                 "damper_j": float(np.trapezoid(c["pod_w"], t)),
+                 "tyre_damping_j": float(np.trapezoid(v.ct_ns_per_m * (c["vu_mps"] - c["road_mps"]) ** 2, t)),
+                 "stored_change_j": float(stored[-1] - stored[0])}

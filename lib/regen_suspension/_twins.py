@@ -19,7 +19,7 @@ from . import circuit, dampers, model
 PHYSICS = (
     (dampers, ("piecewise_force", "_tanh_over_x", "saturating_force", "saturating_secant", "target_force", "target_secant", "target_branch")),
     (circuit, ("_sign", "controller_setting", "loop_resistance", "quasi_static_current", "current_rate", "damper_force")),
-    (model, ("circuit_branch", "evaluate", "wheel_terms", "evaluate_body", "wheel_rate")),
+    (model, ("circuit_branch", "wheel_terms", "evaluate_body", "wheel_rate")),
 )
 
 
@@ -39,4 +39,3 @@ def _compile_all() -> dict:
 
 
 JIT = _compile_all()
-evaluate = JIT["evaluate"]

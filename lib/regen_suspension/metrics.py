@@ -536,29 +536,26 @@ def road_psds(run, settle_s: float = 2.0, resolution_hz: float = 0.1) -> pd.Data
 
 
 def energy_balance(run) -> dict:
-    """Work done by the road against dissipation plus stored-energy change (J).
+    """Work done by the road against dissipation plus stored-energy change (J), for any model.
 
-    Valid while the wheel stays on the road (``liftoff_fraction == 0``).
-    Road work = integral of (Ft - W) * (-dxo/dt): the dynamic tyre force times
-    the road's upward velocity. Dissipation = damper (F Zdot) + tyre damper
-    Ct (vu - vo)^2. Stored = kinetic + suspension spring + tyre spring (about
-    equilibrium). Integrals are trapezoidal on the recorded samples.
+    Valid while every wheel stays on the road (``liftoff_fraction == 0``). Summed over the wheels
+    (``run.corner(w)`` for ``w`` in ``run.wheels``; the quarter car is its own one corner):
+    road work = integral of (Ft - W) * (-dxo/dt), the dynamic tyre force times the road's upward
+    velocity; dissipation = damper (F Zdot) + tyre damper Ct (vu - vo)^2; stored = the body's
+    kinetic energy (``run.body_kinetic_j()``) + each wheel's kinetic energy, suspension spring and
+    tyre spring (about equilibrium). Integrals are trapezoidal on the recorded samples.
     """
-    df = run.df
-    v = run.vehicle
-    t = df.index.to_numpy()
-    vo = df["road_mps"].to_numpy()
-    xo = df["road_m"].to_numpy()
-    ft_dyn = df["tyre_dyn_n"].to_numpy()
-    p_road = -ft_dyn * vo
-    p_damper = df["pod_w"].to_numpy()
-    p_tyre = v.ct_ns_per_m * (df["vu_mps"].to_numpy() - vo) ** 2
-    stored = (0.5 * v.ms_kg * df["vs_mps"].to_numpy() ** 2 + 0.5 * v.mu_kg * df["vu_mps"].to_numpy() ** 2
-              + 0.5 * v.ks_n_per_m * df["z_m"].to_numpy() ** 2
-              + 0.5 * v.kt_n_per_m * (df["xu_m"].to_numpy() - xo) ** 2)
-    return {
-        "road_work_j": float(np.trapezoid(p_road, t)),
-        "damper_j": float(np.trapezoid(p_damper, t)),
-        "tyre_damping_j": float(np.trapezoid(p_tyre, t)),
-        "stored_change_j": float(stored[-1] - stored[0]),
-    }
+    t = run.t
+    stored = run.body_kinetic_j()
+    road = damper = tyre_d = 0.0
+    for w in run.wheels:
+        corner = run.corner(w)
+        col, v = corner.cols, corner.vehicle
+        vo, xo = col["road_mps"], col["road_m"]
+        road += np.trapezoid(-col["tyre_dyn_n"] * vo, t)
+        damper += np.trapezoid(col["pod_w"], t)
+        tyre_d += np.trapezoid(v.ct_ns_per_m * (col["vu_mps"] - vo) ** 2, t)
+        stored = (stored + 0.5 * v.mu_kg * col["vu_mps"] ** 2 + 0.5 * v.ks_n_per_m * col["z_m"] ** 2
+                  + 0.5 * v.kt_n_per_m * (col["xu_m"] - xo) ** 2)
+    return {"road_work_j": float(road), "damper_j": float(damper), "tyre_damping_j": float(tyre_d),
+            "stored_change_j": float(stored[-1] - stored[0])}

@@ -33,33 +33,11 @@ from .dampers import regenerative, target_branch
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, thesis_circuit,
                          thesis_generator, thesis_vehicle)
 
-
 N_STATE = 5
 #: the state vector of :func:`make_rhs` and the compiled core, with units
 STATE_LAYOUT = ("xs_m", "vs_mps", "xu_m", "vu_mps", "i_a")
 
 # ------------------------------------------------------------- scalar core
-
-
-def evaluate(xs, vs, xu, vu, i, xo, vo, p):
-    """State derivatives, every output, and the regime at one instant.
-
-    Thesis (2.3.1)/(2.3.2) in equilibrium coordinates. Returns
-    ``(dxs, dvs, dxu, dvu, di, force, target, current, re, mode, tyre, regime)``
-    in SI units (tyre = total tyre force, N). ``regime`` is an integer that
-    changes exactly where the right-hand side has a kink or a jump: tyre
-    contact, the branch of the damper law, and the circuit mode. The
-    integrator refines the steps across which it changes.
-    """
-    zd = vs - vu
-    fd, target, cur, re, mode, di = damper_force(zd, i, p)
-    fs = p[L.KS] * (xs - xu)
-    f_contact = p[L.W] + p[L.KT] * (xu - xo) + p[L.CT] * (vu - vo)
-    ft = f_contact if f_contact > 0.0 else 0.0  # (2.3.6)/(2.3.7), erratum E2
-    acc_s = (-fd - fs) * p[L.INV_MS]
-    acc_u = (fd + fs - (ft - p[L.W])) * p[L.INV_MU]
-    regime = (1 if f_contact > 0.0 else 0) + 2 * target_branch(zd, p) + 8 * circuit_branch(mode, re, p)
-    return vs, acc_s, vu, acc_u, di, fd, target, cur, re, mode, ft, regime
 
 
 def circuit_branch(mode, re, p):
@@ -78,12 +56,6 @@ def circuit_branch(mode, re, p):
     return b
 
 
-def derivatives(xs, vs, xu, vu, i, xo, vo, p):
-    """Time derivatives ``(dxs, dvs, dxu, dvu, di)`` of the state, SI units."""
-    d = evaluate(xs, vs, xu, vu, i, xo, vo, p)
-    return d[0], d[1], d[2], d[3], d[4]
-
-
 # ------------------------------------------------------ any model: body + wheels
 
 #: channels of each wheel in the generic kernel's aux output, in order
@@ -97,9 +69,11 @@ def wheel_terms(zb, vb, xu, vu, i, u, w, p, held=0):
     """One wheel of any model: the forces and rates where the body point above it is at (zb, vb).
 
     Thesis (2.3.2) with the tyre of (2.3.6)/(2.3.7) and lift-off (erratum E2), for the wheel with
-    parameter row ``p`` (``held``: a circuit mode the integrator holds, :func:`~regen_suspension.circuit.controller_setting`). Returns ``(f, acc_u, di, force, target, current, re, mode, tyre, regime)``:
-    the suspension force on the body (N, up), the wheel's acceleration (m/s^2), the coil current's
-    rate, the damper outputs, the total tyre force (N) and the wheel's regime code (< 64).
+    parameter row ``p`` (``held``: a circuit mode the integrator holds,
+    :func:`~regen_suspension.circuit.controller_setting`). Returns
+    ``(f, acc_u, di, force, target, current, re, mode, tyre, regime)``: the suspension force on the
+    body (N, up), the wheel's acceleration (m/s^2), the coil current's rate, the damper outputs, the
+    total tyre force (N) and the wheel's regime code (< 64).
     """
     zd = vb - vu
     fd, target, cur, re, mode, di = damper_force(zd, i, p, held)
@@ -117,7 +91,7 @@ def evaluate_body(y, u, w, P, geo, inv_m, nb, dy, aux, hold):
 
     The quarter car (``nb = 1``, one wheel, ``geo = [[1]]``), the half car (bounce and pitch, two
     wheels) and the full car (bounce, pitch and roll, four wheels) are all this one function; the
-    quarter car's arithmetic is exactly that of :func:`evaluate`. Generalised coordinates (down +,
+    quarter car is this function with one body coordinate over one wheel. Generalised coordinates (down +,
     about static equilibrium): ``q = [z, theta, phi]`` with theta nose-down and phi left-side-down
     positive (rad). The body point above wheel j moves ``zb_j = sum_k geo[j, k] q_k``
     (``geo[j] = [1, x_j, y_j]``: x forward, y left of the centre of mass, m). Per wheel j (row
@@ -207,37 +181,86 @@ def pack_params(vehicle: VehicleParams | None = None, damper=None, generator: Ge
     return p
 
 
-def make_rhs(p: np.ndarray, road_xo, road_vo):
-    """Right-hand side ``f(t, y)`` for :func:`scipy.integrate.solve_ivp`.
+def make_rhs(case, road_xo=None, road_vo=None):
+    """Right-hand side ``f(t, y)`` of any model for :func:`scipy.integrate.solve_ivp`.
 
-    Plain Python: it calls the very scalar functions that the compiled
-    integrator uses, so both always solve the same equations.
+    Plain Python: it calls :func:`evaluate_body`, the function the compiled integrator is built
+    from, so both always solve the same equations.
 
-    The state is ``y = [xs, vs, xu, vu, i]`` (:data:`STATE_LAYOUT`): sprung and unsprung
+    ``make_rhs(case)``: a prepared case of any model (quarter, half or full car:
+    :func:`~regen_suspension.simulation.prepare_case`, :func:`~regen_suspension.vehicles.prepare`);
+    ``y`` is the kernel's state (``case.state_layout``) and the road is the case's own (its sine,
+    each wheel delayed as in the kernel, or its samples under each wheel, interpolated linearly).
+
+    ``make_rhs(p, road_xo, road_vo)``: the quarter car of the parameter vector ``p``
+    (:func:`pack_params`) on the road displacement (m, down +) and rate (m/s) given as functions of
+    t. The state is ``y = [xs, vs, xu, vu, i]`` (:data:`STATE_LAYOUT`): sprung and unsprung
     displacements (m, down +, from static equilibrium) and velocities (m/s), and the coil current
-    (A; constant unless the generator's inductance is on). ``f`` returns dy/dt in the same order.
+    (A; constant unless the generator's inductance is on).
 
-    Parameters
-    ----------
-    p : ndarray
-        Flat parameter vector from :func:`pack_params`.
-    road_xo, road_vo : callable
-        Road displacement (m, positive down) and its rate (m/s) as functions of t.
+    ``f`` returns dy/dt in the order of ``y``.
 
     Raises
     ------
     ParameterError
-        From ``f``, when ``y`` does not have the 5 entries of :data:`STATE_LAYOUT`.
+        For a ``p`` that is not a parameter vector, and from ``f`` when ``y`` has the wrong length.
     """
-    p = np.asarray(p, float)
+    if road_xo is None and road_vo is None and hasattr(case, "wheel_params"):
+        return _case_rhs(case)
+    p = np.asarray(case, float)
     if p.shape != (L.N_PARAMS,):
-        raise ParameterError(f"p has shape {p.shape}: must be the ({L.N_PARAMS},) vector of pack_params()")
+        raise ParameterError(f"p has shape {p.shape}: must be the ({L.N_PARAMS},) vector of pack_params(), "
+                             "or give a prepared case alone")
+    if road_xo is None or road_vo is None:
+        raise ParameterError("make_rhs(p, road_xo, road_vo): the road displacement and rate, as functions of t, "
+                             "are needed with a parameter vector")
+
+    def road(t):
+        return np.array([road_xo(t)], float), np.array([road_vo(t)], float)
+
+    return _body_rhs(p.reshape(1, -1), QUARTER_GEOMETRY, np.array([p[L.INV_MS], 0.0, 0.0]), 1, road, STATE_LAYOUT)
+
+
+#: the quarter car's body geometry: one body coordinate, one wheel under it
+QUARTER_GEOMETRY = np.array([[1.0, 0.0, 0.0]])
+
+
+def _case_rhs(case):
+    """:func:`make_rhs` of a prepared case (any model)."""
+    P = case.wheel_params.copy()
+    geo = np.ascontiguousarray(case.geometry[:, :3])
+    shifts = case.geometry[:, 3].copy()
+    nw = P.shape[0]
+    amp, om = case.sine
+    if om > 0.0:
+        def road(t):
+            ang = om * (t - shifts)
+            return -amp * np.sin(ang), -amp * om * np.cos(ang)
+    else:
+        xo, vo = case.inputs()
+        ns = 2 * case.n_steps + 1
+        xo, vo = xo.reshape(nw, ns), vo.reshape(nw, ns)
+        tt = np.arange(ns) * (0.5 * case.dt_s)
+
+        def road(t):
+            return (np.array([np.interp(t, tt, xo[j]) for j in range(nw)]),
+                    np.array([np.interp(t, tt, vo[j]) for j in range(nw)]))
+
+    return _body_rhs(P, geo, case.inv_mass, case.n_body, road, case.state_layout)
+
+
+def _body_rhs(P, geo, inv_m, nb, road, layout):
+    nw = P.shape[0]
+    n = len(layout)
+    free = np.zeros(nw, np.int64)  # no circuit mode held: the controller chooses
 
     def f(t, y):
-        if len(y) != N_STATE:
-            raise ParameterError(f"y has {len(y)} entries: the state is {N_STATE} entries, "
-                                 f"[{', '.join(STATE_LAYOUT)}]")
-        return list(derivatives(y[0], y[1], y[2], y[3], y[4], road_xo(t), road_vo(t), p))
+        if len(y) != n:
+            raise ParameterError(f"y has {len(y)} entries: the state is {n} entries, [{', '.join(layout)}]")
+        u, w = road(t)
+        dy = np.empty(n)
+        evaluate_body(np.asarray(y, float), u, w, P, geo, inv_m, nb, dy, np.empty((nw, N_AUX)), free)
+        return dy
 
     return f
 

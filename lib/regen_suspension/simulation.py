@@ -42,7 +42,7 @@ from . import metrics, unrolled
 from .circuit import power_split
 from .dampers import Damper, as_damper, regenerative
 from .integrator import DIVERGENCE_BOUND, N_WHEEL_CH, THREADING_LAYER, balance, run_batch
-from .model import N_STATE, fastest_rate, pack_params
+from .model import N_STATE, STATE_LAYOUT, fastest_rate, pack_params
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, check_positive,
                          thesis_circuit, thesis_generator, thesis_vehicle)
 from .roads import Road, SineRoad
@@ -138,6 +138,7 @@ class Case:
         return np.array([self.p[L.INV_MS], 0.0, 0.0])
 
     n_body = 1  #: body coordinates: 1 (quarter car), 2 (half car) or 3 (full car)
+    state_layout = STATE_LAYOUT  #: names (with units) of the kernel's state, in order
 
     @property
     def width(self) -> int:
@@ -262,6 +263,13 @@ def check_size(label: str, n_steps: int, dt_s: float, n_records: int, need_mb: f
             f"(record_from_s, stride) or raise max_memory_mb")
 
 
+def refuse_strings(**values) -> None:
+    """Raise :class:`ParameterError` naming the first of ``values`` that is a string (every model's guard)."""
+    for key, value in values.items():
+        if isinstance(value, (str, bytes)):
+            raise ParameterError(f"{key} = {value!r}: must be a number, not a string")
+
+
 def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | None = None, duration_s: float | None = None,
                  vehicle: VehicleParams | None = None, generator: GeneratorParams | None = None,
                  circuit: CircuitParams | None = None, dt_s: float | None = None, record_from_s: float = 0.0,
@@ -281,9 +289,7 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
     damper = regenerative() if damper is None else as_damper(damper)
     generator = generator or thesis_generator()
     circuit = circuit or thesis_circuit()
-    for key, value in (("speed_kmh", speed_kmh), ("duration_s", duration_s), ("dt_s", dt_s)):
-        if isinstance(value, (str, bytes)):
-            raise ParameterError(f"{key} = {value!r}: must be a number, not a string")
+    refuse_strings(speed_kmh=speed_kmh, duration_s=duration_s, dt_s=dt_s)
     if isinstance(road, SineRoad):
         v = 0.0 if speed_kmh is None else check_positive("speed_kmh", speed_kmh, "vehicle speed, km/h") / 3.6
         if duration_s is None:
@@ -463,6 +469,23 @@ class Run:
         i0 = int(np.searchsorted(self.t, t_from_s - eps))
         i1 = self.t.size if t_to_s is None else int(np.searchsorted(self.t, t_to_s + eps))
         return {k: v[i0:i1] for k, v in self.cols.items()}
+
+    #: the quarter car's one wheel (a half or full car's :class:`~regen_suspension.vehicles.VehicleRun` has more)
+    wheels = ("",)
+
+    def corner(self, wheel: str = "") -> "Run":
+        """Wheel ``wheel`` as a quarter-car run: the quarter car is its own one corner."""
+        if wheel != "":
+            raise ParameterError(f"wheel = {wheel!r}: the quarter car has one wheel, ''")
+        return self
+
+    def body_kinetic_j(self) -> np.ndarray:
+        """Kinetic energy of the body (the sprung mass) at every sample, J."""
+        return 0.5 * self.vehicle.ms_kg * self.cols["vs_mps"] ** 2
+
+    def energy_balance(self) -> dict:
+        """:func:`regen_suspension.metrics.energy_balance` of this run."""
+        return metrics.energy_balance(self)
 
     def metrics(self, **kw) -> pd.Series:
         """Metrics of this run: steady-state sine metrics or random-road metrics."""

@@ -29,8 +29,8 @@ import pandas as pd
 from . import simulation as S
 from .dampers import as_damper, regenerative
 from .dampers import damper as damper_by_name
-from .metrics import road_metrics, wd_weighting, weighted_rms
-from .model import N_AUX, evaluate_body, pack_params
+from .metrics import energy_balance, road_metrics, wd_weighting, weighted_rms
+from .model import pack_params
 from .parameters import (G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive,
                          thesis_circuit, thesis_generator, thesis_vehicle)
 from .roads import MeasuredRoad, RandomRoad, SineRoad
@@ -378,6 +378,10 @@ class VehicleCase(Case):
     def n_body(self):
         return self.model.n_body
 
+    @property
+    def state_layout(self):
+        return state_layout(self.model)
+
     def result(self, records, copy=True):
         return VehicleRun(self, records, copy)
 
@@ -403,10 +407,17 @@ def _as_pair(model: VehicleModel, road, coherence: str, right_phase_rad: float):
 
 def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = None, duration_s: float | None = None,
             *, generator=None, circuit=None, coherence: str = "isotropic", right_phase_rad: float = 0.0,
-            dt_s=None, record_from_s: float = 0.0, stride: int = 1, record_dt_s=None, name: str = ""):
-    """Build one vehicle case (validated) without running it; see :func:`simulate`."""
+            dt_s=None, record_from_s: float = 0.0, stride: int = 1, record_dt_s=None, name: str = "",
+            max_input_hz: float = S.MAX_INPUT_HZ, max_memory_mb: float = S.MAX_MEMORY_MB, dt_max_s: float = S.DT_MAX_S):
+    """Build one vehicle case (validated, size checked) without running it; see :func:`simulate`.
+
+    The guards of every model (:func:`~regen_suspension.simulation.prepare_case`): an input frequency
+    above ``max_input_hz`` (Hz) and a case whose estimated memory exceeds ``max_memory_mb`` (MB) are
+    refused before anything large is allocated; the step is at most ``dt_max_s``.
+    """
     if not isinstance(model, VehicleModel):
         raise ParameterError(f"model = {model!r}: must be a VehicleModel (see vehicle_preset())")
+    S.refuse_strings(speed_kmh=speed_kmh, duration_s=duration_s, dt_s=dt_s)
     if speed_kmh is None:
         raise ParameterError("speed_kmh = None: a vehicle needs a speed in km/h (> 0): it sets the rear axle's delay")
     v = check_positive("speed_kmh", speed_kmh, "vehicle speed, km/h") / 3.6
@@ -424,10 +435,10 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
     duration_s = check_positive("duration_s", duration_s, "simulated time, s")
     label = name or f"{model.name} ({model.kind}) on {pair.name} at {speed_kmh:g} km/h"
     f_in = pair.left.max_input_frequency_hz(v)
-    S.check_input_frequency(f_in, label)
+    S.check_input_frequency(f_in, label, max_input_hz, measured=isinstance(pair.left, MeasuredRoad))
     slope = max(S.damper_max_slope(d, generator, circuit) for d in dampers)
     lam = fastest_rate(model, slope, max(S.electrical_rate(d, generator, circuit) for d in dampers))
-    dt = S.step_for_rate(lam, f_in, dt_s, case=label)
+    dt = S.step_for_rate(lam, f_in, dt_s, check_positive("dt_max_s", dt_max_s, "largest time step, s"), case=label)
     if not sine:
         dt = pair.left.adjust_dt(v, dt) if hasattr(pair.left, "adjust_dt") else dt
     n_steps = S.step_count(duration_s, dt)
@@ -447,7 +458,7 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
     rec_start, stride, n_rec = S.recording(dt, n_steps, record_from_s, stride, record_dt_s)
     # before any road is sampled or a buffer allocated: the records are wider, one input per wheel
     need = nw * S.estimated_memory_mb(n_steps, n_rec, pair.left, v, dt) + n_rec * 8 * (3 * model.n_body + 11 * nw) / 1e6
-    S.check_size(label, n_steps, dt, n_rec, need, S.MAX_MEMORY_MB)
+    S.check_size(label, n_steps, dt, n_rec, need, max_memory_mb)
     nb = model.n_body
     y0 = np.zeros(2 * nb + 3 * nw)
     case = VehicleCase(p=wheel_p[0], dt_s=dt, n_steps=n_steps, road=pair.left, speed_mps=v, y0=y0, rec_start=rec_start,
@@ -585,31 +596,17 @@ class VehicleRun:
         out["max_liftoff_fraction"] = max(out[f"liftoff_fraction_{w}"] for w in self.model.wheels)
         return pd.Series(out)
 
-    def energy_balance(self) -> dict:
-        """Road work against dissipation plus stored-energy change (J), valid without lift-off.
+    @property
+    def wheels(self) -> tuple[str, ...]:
+        return self.model.wheels
 
-        Road work = sum over wheels of the integral of (Ft - W)(-dxo/dt); dissipation = every
-        damper's F Zdot and tyre damper's Ct (vu - vo)^2; stored = kinetic energy of the body
-        coordinates and wheels, and the suspension and tyre springs (about equilibrium).
-        Trapezoidal integrals on the recorded samples.
-        """
-        t = self.t
-        m = self.model
-        nb = m.n_body
-        disp, rate = self.body("disp"), self.body("rate")
-        stored = 0.5 * (rate**2) @ m.inertias()
-        road = damper = tyre_d = 0.0
-        for j, (w, c) in enumerate(zip(m.wheels, m.corners())):
-            run = self.corner(w)
-            col = run.cols
-            vo, xo = col["road_mps"], col["road_m"]
-            road += np.trapezoid(-col["tyre_dyn_n"] * vo, t)
-            damper += np.trapezoid(col["pod_w"], t)
-            tyre_d += np.trapezoid(c.ct_ns_per_m * (col["vu_mps"] - vo) ** 2, t)
-            stored = stored + 0.5 * c.mu_kg * col["vu_mps"] ** 2 + 0.5 * c.ks_n_per_m * col["z_m"] ** 2 \
-                + 0.5 * c.kt_n_per_m * (col["xu_m"] - xo) ** 2
-        return {"road_work_j": float(road), "damper_j": float(damper), "tyre_damping_j": float(tyre_d),
-                "stored_change_j": float(stored[-1] - stored[0])}
+    def body_kinetic_j(self) -> np.ndarray:
+        """Kinetic energy of the body's bounce, pitch and roll at every sample, J."""
+        return 0.5 * (self.body("rate") ** 2) @ self.model.inertias()
+
+    def energy_balance(self) -> dict:
+        """:func:`regen_suspension.metrics.energy_balance` of this run (every wheel and the body)."""
+        return energy_balance(self)
 
     def __repr__(self):
         return f"VehicleRun({self.params['case']!r}, {self.t.size} samples, dt={self.case.dt_s:g} s)"
@@ -635,7 +632,8 @@ def simulate(model: VehicleModel, road, damper=None, speed_kmh: float | None = N
         Default: 20 s on a sine; the road length less the wheelbase, over the speed, otherwise.
     **kw
         ``generator``, ``circuit``, ``coherence`` (:data:`~regen_suspension.tracks.COHERENCE_MODELS`),
-        ``right_phase_rad`` (sine), ``dt_s``, ``record_from_s``, ``stride``, ``record_dt_s``, ``name``.
+        ``right_phase_rad`` (sine), ``dt_s``, ``record_from_s``, ``stride``, ``record_dt_s``, ``name``,
+        and the guards ``max_input_hz``, ``max_memory_mb``, ``dt_max_s`` (:func:`prepare`).
 
     Raises
     ------
@@ -847,51 +845,6 @@ def sized_circuit(model, generator=None, circuit=None, sizing: str = "coil"):
         return g, c, 1
     return (replace(g, coil_resistance_ohm=g.coil_resistance_ohm / n, coil_mass_kg=g.coil_mass_kg * n),
             replace(c, battery_resistance_ohm=c.battery_resistance_ohm / n), n)
-
-
-def make_rhs(case):
-    """Right-hand side ``f(t, y)`` of a prepared vehicle case for :func:`scipy.integrate.solve_ivp`.
-
-    Plain Python: it calls :func:`regen_suspension.model.evaluate_body`, the function the compiled
-    integrator is built from, so both solve the same equations. ``y`` is the kernel's state
-    (:func:`state_layout`). Road inputs: the sine of the case (each wheel delayed as in the kernel),
-    or the case's road samples under each wheel, interpolated linearly in time.
-
-    Raises ParameterError from ``f`` when ``y`` has the wrong length.
-    """
-    p = case.wheel_params.copy()
-    geo = np.ascontiguousarray(case.geometry[:, :3])
-    shifts = case.geometry[:, 3].copy()
-    inv_m, nb = case.inv_mass, case.n_body
-    nw = p.shape[0]
-    n = case.y0.size
-    amp, om = case.sine
-    if om > 0.0:
-        def road(t):
-            ang = om * (t - shifts)
-            return -amp * np.sin(ang), -amp * om * np.cos(ang)
-    else:
-        xo, vo = case.inputs()
-        ns = 2 * case.n_steps + 1
-        xo, vo = xo.reshape(nw, ns), vo.reshape(nw, ns)
-        tt = np.arange(ns) * (0.5 * case.dt_s)
-
-        def road(t):
-            return (np.array([np.interp(t, tt, xo[j]) for j in range(nw)]),
-                    np.array([np.interp(t, tt, vo[j]) for j in range(nw)]))
-
-    layout = state_layout(case.model)
-    free = np.zeros(nw, np.int64)  # no circuit mode held: the controller chooses
-
-    def f(t, y):
-        if len(y) != n:
-            raise ParameterError(f"y has {len(y)} entries: the state is {n} entries, [{', '.join(layout)}]")
-        u, w = road(t)
-        dy = np.empty(n)
-        evaluate_body(np.asarray(y, float), u, w, p, geo, inv_m, nb, dy, np.empty((nw, N_AUX)), free)
-        return dy
-
-    return f
 
 
 def state_layout(model: VehicleModel) -> tuple[str, ...]:
