@@ -1,5 +1,6 @@
 """The quarter car against physics that cannot lie."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -266,3 +267,27 @@ def test_the_integrator_holds_modes_in_its_own_state_not_in_the_parameters():
     modes = out.reshape(-1, case.width)[:, 11]
     assert np.count_nonzero(np.diff(modes)) > 4  # the run did switch (and locate) several times
     assert np.array_equal(P, before)
+
+
+def test_one_linear_model_the_quarter_car_is_its_one_wheel_case():
+    # the quarter car's state space is the general one with one body coordinate over one wheel:
+    # its A written out from (2.3.1)/(2.3.2), entry by entry, and the vehicle path's step rule the same
+    from regen_suspension import linear_model as linear
+
+    v = rs.thesis_vehicle()
+    c = 1300.0
+    ms, mu, ks, kt, ct = v.ms_kg, v.mu_kg, v.ks_n_per_m, v.kt_n_per_m, v.ct_ns_per_m
+    a_ref = np.array([[0.0, 1.0, 0.0, 0.0], [-ks / ms, -c / ms, ks / ms, c / ms], [0.0, 0.0, 0.0, 1.0],
+                      [ks / mu, c / mu, -(ks + kt) / mu, -(c + ct) / mu]])
+    a, bd, bv = linear.state_matrices(v, c)
+    assert np.array_equal(a, a_ref)
+    assert np.array_equal(bd[:, 0], [0.0, 0.0, 0.0, kt / mu]) and np.array_equal(bv[:, 0], [0.0, 0.0, 0.0, ct / mu])
+    # a half car with a = b and dynamic index 1 is two uncoupled quarter cars (one per axle): its
+    # eigenvalues are a corner's, each twice, to the eigensolver's round-off (1e-9 relative)
+    half = rs.vehicles.thesis_car("half", a_m=1.3, b_m=1.3)
+    half = replace(half, pitch_inertia_kgm2=half.body_mass_kg * 1.3 * 1.3)
+    corner = np.linalg.eigvals(linear.state_matrices(half.corners()[0], c)[0])
+    both = np.linalg.eigvals(linear.state_matrices(half, c)[0])
+    for part in (np.real, np.imag):  # sorted separately: equal values split by round-off would reorder pairs
+        assert np.allclose(np.sort(part(both)), np.sort(part(np.repeat(corner, 2))), rtol=1e-9)
+    assert rs.linear_frequency_response is linear.transmissibility

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import regen_suspension as rs
+from regen_suspension import linear_model as LM
 from regen_suspension import vehicles as V
 from regen_suspension.roads import RandomRoad
 from regen_suspension.simulation import run_cases
@@ -103,7 +104,7 @@ def test_linear_response_matches_state_space_with_wheelbase_filter(kind, left_ri
     amp = 0.002  # small enough that no tyre leaves the road at wheel hop
     cases = [V.prepare(model, rs.SineRoad(amp, f), rs.linear(c), speed_kmh, 12.0 + 4.0 / f,
                        right_phase_rad=math.pi if left_right == "anti_phase" else 0.0) for f in freqs]
-    _, ref = V.frequency_response(model, c, freqs, speed_kmh, left_right)
+    _, ref = LM.frequency_response(model, c, freqs, speed_kmh, left_right)
     nb, nw = model.n_body, len(model.wheels)
     for (idx, rec, status), f, xref in zip(run_cases(cases), freqs, ref):
         assert status == -1
@@ -127,8 +128,8 @@ def test_wheelbase_filter_is_what_the_rear_sees():
     f = 1.2
     half_period = model.wheelbase_m / (0.5 / f) * 3.6
     whole_period = model.wheelbase_m / (1.0 / f) * 3.6
-    _, x_half = V.frequency_response(model, 1300.0, [f], half_period)
-    _, x_whole = V.frequency_response(model, 1300.0, [f], whole_period)
+    _, x_half = LM.frequency_response(model, 1300.0, [f], half_period)
+    _, x_whole = LM.frequency_response(model, 1300.0, [f], whole_period)
     assert abs(x_half[0, 0]) < 1e-12 * abs(x_whole[0, 0])
     assert abs(x_whole[0, 2]) < 1e-12 * abs(x_half[0, 2])
     run = V.simulate(model, rs.SineRoad(0.002, f), rs.linear(1300.0), half_period, 16.0)

@@ -26,7 +26,8 @@ from .circuit import charging_threshold_mps, fixed_re_force, power_split, requir
 from .dampers import (DAMPER_NAMES, ContinuousAsymmetricLaw, ContinuousSymmetricLaw, Damper, LinearLaw,
                       PiecewiseLinearLaw, conventional, damper, fixed_re, linear, regenerative)
 from .metrics import road_metrics, road_psds, sine_metrics, wd_weighting, weighted_rms, welch_psd, wk_weighting
-from .model import STATE_LAYOUT, linear_frequency_response, make_rhs, pack_params
+from .linear_model import transmissibility as linear_frequency_response
+from .model import STATE_LAYOUT, make_rhs, pack_params
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, generator_report,
                          natural_frequencies_hz, thesis_circuit, thesis_generator, thesis_vehicle)
 from .roads import (ISO8608_GD_N0_M3, MeasuredRoad, ProfileError, RandomRoad, SineRoad, city_road, iso8608_road,

@@ -22,10 +22,7 @@ deflection only, which lets the tyre damper pull on the road).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
-import pandas as pd
 
 from . import _layout as L
 from .circuit import damper_force
@@ -263,50 +260,3 @@ def _body_rhs(P, geo, inv_m, nb, road, layout):
         return dy
 
     return f
-
-
-# --------------------------------------------------------- linear model
-
-
-def linear_state_matrices(vehicle: VehicleParams, c_ns_per_m: float):
-    """State-space (A, B) of the linear model with damper ``c`` (no lift-off).
-
-    State ``[xs, vs, xu, vu]``, input ``[xo, vo]`` (road displacement, down).
-    """
-    v = vehicle
-    ms, mu, ks, kt, ct = v.ms_kg, v.mu_kg, v.ks_n_per_m, v.kt_n_per_m, v.ct_ns_per_m
-    c = c_ns_per_m
-    a = np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [-ks / ms, -c / ms, ks / ms, c / ms],
-        [0.0, 0.0, 0.0, 1.0],
-        [ks / mu, c / mu, -(ks + kt) / mu, -(c + ct) / mu],
-    ])
-    b = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [kt / mu, ct / mu]])
-    return a, b
-
-
-def linear_frequency_response(vehicle: VehicleParams, c_ns_per_m: float, freq_hz):
-    """Analytic transmissibilities of the linear quarter car.
-
-    Returns a DataFrame indexed by ``freq_hz`` with columns ``acc``
-    (|xs''|/|xo''| = |Xs/Xo|), ``disp`` (|Xs/Xo|), ``rel`` (|Z/Xo|) and
-    ``tyre`` (|Ft_dyn| / (Kt |Xo|)).
-    """
-    a, b = linear_state_matrices(vehicle, c_ns_per_m)
-    f = np.atleast_1d(np.asarray(freq_hz, float))
-    rows = []
-    for fk in f:
-        s = 2j * math.pi * fk
-        u = np.array([1.0, s])  # xo = 1, vo = s
-        x = np.linalg.solve(s * np.eye(4) - a, b @ u)
-        ft = vehicle.kt_n_per_m * (x[2] - 1.0) + vehicle.ct_ns_per_m * (x[3] - s)
-        rows.append((abs(x[0]), abs(x[0]), abs(x[0] - x[2]), abs(ft) / vehicle.kt_n_per_m))
-    return pd.DataFrame(rows, columns=["acc", "disp", "rel", "tyre"], index=pd.Index(f, name="freq_hz"))
-
-
-def fastest_rate(vehicle: VehicleParams, c_max_ns_per_m: float, electrical_rate: float = 0.0) -> float:
-    """Largest |eigenvalue| (1/s) of the model linearised with damper slope c_max."""
-    a, _ = linear_state_matrices(vehicle, c_max_ns_per_m)
-    lam = float(np.max(np.abs(np.linalg.eigvals(a))))
-    return max(lam, electrical_rate)

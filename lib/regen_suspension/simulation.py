@@ -42,7 +42,8 @@ from . import metrics, unrolled
 from .circuit import power_split
 from .dampers import Damper, as_damper, regenerative
 from .integrator import DIVERGENCE_BOUND, N_WHEEL_CH, THREADING_LAYER, balance, run_batch
-from .model import N_STATE, STATE_LAYOUT, fastest_rate, pack_params
+from .linear_model import fastest_rate
+from .model import N_STATE, STATE_LAYOUT, pack_params
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, check_positive,
                          thesis_circuit, thesis_generator, thesis_vehicle)
 from .roads import Road, SineRoad

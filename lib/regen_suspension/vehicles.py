@@ -29,6 +29,7 @@ import pandas as pd
 from . import simulation as S
 from .dampers import as_damper, regenerative
 from .dampers import damper as damper_by_name
+from .linear_model import fastest_rate, state_matrices, wheel_delays_s
 from .metrics import energy_balance, road_metrics, wd_weighting, weighted_rms
 from .model import pack_params
 from .parameters import (G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive,
@@ -212,84 +213,13 @@ class VehicleModel(_Validated):
 # ------------------------------------------------------------- linear model
 
 
-def linear_matrices(model: VehicleModel, c_ns_per_m):
-    """State-space (A, Bd, Bv) of the linear model with damper rate ``c`` at each wheel, no lift-off.
-
-    State ``[q_0, q_0', .., xu_0, vu_0, ...]`` (as the kernel's, without the coil currents); input:
-    the road displacement (``Bd``) and rate (``Bv``) under each wheel, down +.
-    """
-    geo = model.geometry()[:, : model.n_body]
-    nb, nw = model.n_body, geo.shape[0]
-    c = np.broadcast_to(np.asarray(c_ns_per_m, float), (nw,))
-    corners = model.corners()
-    ks = np.array([v.ks_n_per_m for v in corners])
-    kt = np.array([v.kt_n_per_m for v in corners])
-    ct = np.array([v.ct_ns_per_m for v in corners])
-    mu = np.array([v.mu_kg for v in corners])
-    m_body = model.inertias()
-    n = 2 * nb + 2 * nw
-    a = np.zeros((n, n))
-    bd = np.zeros((n, nw))
-    bv = np.zeros((n, nw))
-    for k in range(nb):
-        a[2 * k, 2 * k + 1] = 1.0
-    for j in range(nw):
-        o = 2 * nb + 2 * j
-        a[o, o + 1] = 1.0
-        # suspension force f_j = ks (g q - xu) + c (g q' - vu), up on the body
-        for k in range(nb):
-            for l in range(nb):
-                a[2 * k + 1, 2 * l] -= geo[j, k] * ks[j] * geo[j, l] / m_body[k]
-                a[2 * k + 1, 2 * l + 1] -= geo[j, k] * c[j] * geo[j, l] / m_body[k]
-            a[2 * k + 1, o] += geo[j, k] * ks[j] / m_body[k]
-            a[2 * k + 1, o + 1] += geo[j, k] * c[j] / m_body[k]
-            a[o + 1, 2 * k] += ks[j] * geo[j, k] / mu[j]
-            a[o + 1, 2 * k + 1] += c[j] * geo[j, k] / mu[j]
-        a[o + 1, o] -= (ks[j] + kt[j]) / mu[j]
-        a[o + 1, o + 1] -= (c[j] + ct[j]) / mu[j]
-        bd[o + 1, j] = kt[j] / mu[j]
-        bv[o + 1, j] = ct[j] / mu[j]
-    return a, bd, bv
-
-
-def wheel_delays_s(model: VehicleModel, speed_mps: float) -> np.ndarray:
-    """Input delay of each wheel behind the front axle, s: 0 at the front, wheelbase / speed at the rear."""
-    v = check_positive("speed_kmh", speed_mps * 3.6, "vehicle speed, km/h") / 3.6
-    return np.where(model.positions()[:, 0] < 0.0, model.wheelbase_m / v, 0.0)
-
-
-def frequency_response(model: VehicleModel, c_ns_per_m, freq_hz, speed_kmh: float, left_right: str = "in_phase"):
-    """Steady-state complex response to a unit sine under the front wheels, delayed to the rear.
-
-    ``left_right``: ``"in_phase"`` (both tracks equal) or ``"anti_phase"`` (right = -left, full
-    car). Returns ``(freq_hz, X)`` with ``X[f, state]`` the complex amplitude of every state of
-    :func:`linear_matrices` per metre of road displacement (down +). The wheelbase filter is the
-    factor ``exp(-i omega L / v)`` on the rear inputs.
-    """
-    if left_right not in ("in_phase", "anti_phase"):
-        raise ParameterError(f"left_right = {left_right!r}: must be 'in_phase' or 'anti_phase'")
-    a, bd, bv = linear_matrices(model, c_ns_per_m)
-    tau = wheel_delays_s(model, speed_kmh / 3.6)
-    side = np.ones(tau.size)
-    if left_right == "anti_phase" and model.kind == "full":
-        side = np.where(model.positions()[:, 1] > 0.0, 1.0, -1.0)
-    f = np.atleast_1d(np.asarray(freq_hz, float))
-    out = np.empty((f.size, a.shape[0]), complex)
-    eye = np.eye(a.shape[0])
-    for q, fk in enumerate(f):
-        s = 2j * math.pi * fk
-        u = side * np.exp(-s * tau)
-        out[q] = np.linalg.solve(s * eye - a, bd @ u + bv @ (s * u))
-    return f, out
-
-
 def modes(model: VehicleModel, c_ns_per_m) -> "pd.DataFrame":
     """Natural frequencies (Hz) and damping ratios of the linear model, with what dominates each mode.
 
     ``dominant`` is the coordinate with the largest share of the mode's kinetic energy: ``z``,
     ``theta``, ``phi`` (body modes) or a wheel (``hop_fl``, ...).
     """
-    a, _, _ = linear_matrices(model, c_ns_per_m)
+    a, _, _ = state_matrices(model, c_ns_per_m)
     lam, vec = np.linalg.eig(a)
     nb = model.n_body
     names = list(BODY_COORDS[model.kind]) + [f"hop_{w}" for w in model.wheels]
@@ -343,12 +273,6 @@ def channel_names(model: VehicleModel) -> list[str]:
     """Recorded channels of a vehicle run, in kernel order: the body's, then every wheel's with its suffix."""
     wheel = [name for name, _ in CHANNELS[3:]]
     return _body_channel_names(model.kind) + [f"{c}_{w}" for w in model.wheels for c in wheel]
-
-
-def fastest_rate(model: VehicleModel, c_max_ns_per_m: float, electrical_rate: float = 0.0) -> float:
-    """Largest |eigenvalue| (1/s) of the vehicle linearised with damper slope c_max at every wheel."""
-    a, _, _ = linear_matrices(model, c_max_ns_per_m)
-    return max(float(np.max(np.abs(np.linalg.eigvals(a)))), electrical_rate)
 
 
 @dataclass
