@@ -605,6 +605,11 @@ def thesis_car(kind: str = "full", **changes) -> VehicleModel:
     return VehicleModel(**base)
 
 
+#: the quarter-bus set the city bus is built around (see :func:`city_bus`): masses kg, stiffnesses N/m, dampings N s/m
+QUARTER_BUS_SOURCE = {"m1_kg": 2500.0, "m2_kg": 320.0, "k1_n_per_m": 80_000.0, "k2_n_per_m": 500_000.0,
+                      "b1_ns_per_m": 350.0, "b2_ns_per_m": 15_020.0}
+
+
 def city_bus(kind: str = "full", **changes) -> VehicleModel:
     """A 12 m city bus on two axles, built around the widely copied quarter-bus set.
 
@@ -616,7 +621,7 @@ def city_bus(kind: str = "full", **changes) -> VehicleModel:
     That set is **fixed** here, as the issue warns: b1 = 350 N s/m gives the body a damping ratio
     of 350 / (2 sqrt(80,000 x 2,500)) = 0.012, no bus has that; and 15,020 N s/m of tyre damping is
     seventy times a tyre's. b1 is not used (each wheel carries the workbook's dampers, scaled by
-    :func:`preset_law_scale` to the car's damping ratio) and the tyre damping is 800 N s/m (the
+    :func:`preset_law_scale` to the car's damping ratio) and the tyre damping is 833 N s/m (the
     thesis car's Ct/Kt ratio, 200/120,000 s, times K2).
 
     Assumed for the whole bus: four such corners (body 10,000 kg), wheelbase 5.9 m with the centre
@@ -627,10 +632,12 @@ def city_bus(kind: str = "full", **changes) -> VehicleModel:
     """
     if kind not in ("half", "full"):
         raise ParameterError(f"kind = {kind!r}: must be 'half' or 'full'")
-    m, a, b, t = 4 * 2500.0, 2.95, 2.95, 2.1
+    src = QUARTER_BUS_SOURCE
+    m, a, b, t = 4 * src["m1_kg"], 2.95, 2.95, 2.1
     iy = m * (12.0**2 + 3.0**2) / 12.0
     ix = m * (2.5**2 + 3.0**2) / 12.0
-    axle = Axle(mu_kg=320.0, ks_n_per_m=80_000.0, kt_n_per_m=500_000.0, ct_ns_per_m=500_000.0 * 200.0 / 120_000.0)
+    axle = Axle(mu_kg=src["m2_kg"], ks_n_per_m=src["k1_n_per_m"], kt_n_per_m=src["k2_n_per_m"],
+                ct_ns_per_m=src["k2_n_per_m"] * 200.0 / 120_000.0)
     base = dict(kind=kind, body_mass_kg=m if kind == "full" else m / 2,
                 pitch_inertia_kgm2=iy if kind == "full" else iy / 2, roll_inertia_kgm2=ix, a_m=a, b_m=b,
                 track_m=t, front=axle, rear=axle, seat_x_m=2.95, seat_y_m=0.7, seat_h_m=0.6, name="city bus")
