@@ -264,3 +264,25 @@ def test_bad_vehicle_point_is_named(point, words):
         sweeps.check_point(point)
     for w in words:
         assert w in str(exc.value)
+
+
+def test_a_grid_point_can_move_the_seat_of_a_half_or_full_car():
+    # the seat dimension: a point's seat_fraction is the preset with its seat there, and only the
+    # seat moves (the seat metrics change, the harvest does not: the seat is a read-out, not a load)
+    from regen_suspension import vehicles as VH
+
+    pts = [{"speed_kmh": 50.0, "model": "full", "damper": "continuous_symmetric", "length_m": 200.0, "seat_fraction": f}
+           for f in (0.1, 0.9)]
+    res = sweeps.grid_sweep(pts, progress=False)
+    assert (res["error"] == "").all()
+    assert res["seat_fraction"].tolist() == [0.1, 0.9]
+    a, b = res.iloc[0], res.iloc[1]
+    assert abs(a["seat_wk_rms_mps2"] / b["seat_wk_rms_mps2"] - 1) > 0.01
+    assert a["total_energy_wh_per_km"] == b["total_energy_wh_per_km"]
+    # the same case built by hand
+    case = sweeps.point_case(pts[1])
+    assert case.model == VH.vehicle_preset("thesis_car", "full").with_seat_at(0.9)
+    with pytest.raises(rs.ParameterError, match="seat_fraction = 0.5 set with model = 'quarter'"):
+        sweeps.grid_points({"speed_kmh": 50.0, "model": "quarter", "seat_fraction": 0.5})
+    with pytest.raises(rs.ParameterError, match=r"seat_fraction = 1.5: must be in \[0, 1\]"):
+        sweeps.grid_points({"speed_kmh": 50.0, "model": "half", "seat_fraction": 1.5})

@@ -226,6 +226,7 @@ VEHICLE_DEFAULTS = {
     "preset": "thesis_car",  # a preset of regen_suspension.vehicles.PRESETS
     "coherence": "isotropic",  # left/right tracks of the full car (None for the quarter and half car)
     "sizing": "units",  # generator sizing for the preset (regen_suspension.vehicles.sized_circuit)
+    "seat_fraction": None,  # half and full car: the seat along the wheelbase, 0 rear axle - 1 front (None: the preset's)
 }
 
 
@@ -287,6 +288,11 @@ def _check_vehicle(out: dict, fields: dict) -> dict:
         check_coherence(out["coherence"])
     else:
         out["coherence"] = None  # one track: the quarter car, and the half car's one side
+    if out["seat_fraction"] is not None:
+        if out["model"] == "quarter":
+            raise ParameterError(f"seat_fraction = {out['seat_fraction']!r} set with model = 'quarter': the quarter car "
+                                 "has no seat position; set model 'half' or 'full'")
+        VH.vehicle_preset(out["preset"], out["model"]).with_seat_at(out["seat_fraction"])  # checked here, named
     quarter_only = sorted(k for k, cls in fields.items() if cls == "VehicleParams" and k in out)
     if out["model"] != "quarter" and quarter_only:
         raise ParameterError(f"{quarter_only} set with model = {out['model']!r}: the quarter car's parameters apply "
@@ -318,6 +324,8 @@ def point_case(point: dict, record_dt_s: float = 1e-3):
         return prepare_case(road, VH.vehicle_damper(v, pt["damper"], policy, pt["re_ohm"]), pt["speed_kmh"], None, v,
                             g, c, record_dt_s=record_dt_s)
     m = VH.vehicle_preset(preset, kind)
+    if pt["seat_fraction"] is not None:
+        m = m.with_seat_at(pt["seat_fraction"])
     g, c, _n = VH.sized_circuit(m, gen, circ, sizing)
     return VH.prepare(m, road, VH.vehicle_damper(m, pt["damper"], policy, pt["re_ohm"]), pt["speed_kmh"], None,
                       generator=g, circuit=c, coherence=pt["coherence"] or "isotropic", record_dt_s=record_dt_s)

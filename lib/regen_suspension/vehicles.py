@@ -202,6 +202,13 @@ class VehicleModel(_Validated):
                        seat_y_m=self.seat_y_m if y_m is None else y_m,
                        seat_h_m=self.seat_h_m if h_m is None else h_m)
 
+    def with_seat_at(self, fraction: float) -> "VehicleModel":
+        """Copy with the seat at ``fraction`` of the wheelbase from the rear axle (0: over it, 1: over the front)."""
+        f = check_finite("seat_fraction", fraction, "seat position along the wheelbase, -")
+        if not 0.0 <= f <= 1.0:
+            raise ParameterError(f"seat_fraction = {f!r}: must be in [0, 1] (0 over the rear axle, 1 over the front)")
+        return self.with_seat(x_m=-self.b_m + f * self.wheelbase_m)
+
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("kind", "name", "body_mass_kg", "pitch_inertia_kgm2", "roll_inertia_kgm2",
                                            "a_m", "b_m", "track_m", "seat_x_m", "seat_y_m", "seat_h_m")}
