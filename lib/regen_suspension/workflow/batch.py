@@ -39,14 +39,11 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import nbformat
 import pandas as pd
-from jupyter_client.manager import KernelManager
-from jupyter_core.paths import jupyter_runtime_dir
 
 from ..dampers import damper as damper_by_name
 from ..dampers import fixed_re
@@ -57,6 +54,7 @@ from ..roads import city_road
 from ..simulation import check_input_frequency
 from ..thesis import format_table
 from ..vehicles import vehicle_preset
+from .ipc_kernel import IPCKernelManager
 
 NOTEBOOK_DIR = notebook_dir()
 CHAPTERS = ("02_regenerative_damper", "03_ride_and_tire_loads", "04_energy_regeneration", "05_feasibility_summary",
@@ -177,21 +175,6 @@ def validate(notebook, parameters: dict) -> dict:
 
 
 # ------------------------------------------------------------ execution
-
-
-class IPCKernelManager(KernelManager):
-    """A local kernel over IPC sockets (files in Jupyter's runtime folder) instead of plain-text TCP.
-
-    ipykernel warns at every start of a TCP kernel without encryption; a kernel on this machine
-    needs no network socket at all.
-    """
-
-    def __init__(self, **kwargs):
-        kwargs.setdefault("transport", "ipc")
-        super().__init__(**kwargs)
-        if self.transport == "ipc":  # sockets of its own: kernels started at once must not share "kernel-ipc"
-            os.makedirs(jupyter_runtime_dir(), exist_ok=True)
-            self.ip = os.path.join(jupyter_runtime_dir(), f"kernel-{uuid.uuid4().hex}-ipc")
 
 
 def execute(notebook, output, parameters: dict | None = None, cwd=None, html: bool = True, moved=None):

@@ -62,18 +62,7 @@ def compute_s(executed: Path):
 
 def main(job_file: str) -> int:
     import papermill as pm
-    from jupyter_client.manager import KernelManager
-
-    class IPCKernelManager(KernelManager):  # as regen_suspension.workflow.batch's (this script cannot import the package)
-        def __init__(self, **kwargs):
-            kwargs.setdefault("transport", "ipc")
-            super().__init__(**kwargs)
-            if self.transport == "ipc":  # sockets of its own: kernels started at once must not share "kernel-ipc"
-                from jupyter_core.paths import jupyter_runtime_dir
-                import uuid
-
-                os.makedirs(jupyter_runtime_dir(), exist_ok=True)
-                self.ip = os.path.join(jupyter_runtime_dir(), f"kernel-{uuid.uuid4().hex}-ipc")
+    from ipc_kernel import IPCKernelManager  # its sibling module: this script runs without the package
 
     job = json.loads(Path(job_file).read_text())
     folder = Path(job["folder"])
