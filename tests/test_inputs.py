@@ -41,7 +41,7 @@ CASES = [
     (lambda: rs.simulate(rs.city_road(), "magic", speed_kmh=50), ["damper", "'magic'", "conventional"]),
     (lambda: rs.vehicle_preset("thesis_car", "half", wheelbase=2.6), ["unknown field(s) ['wheelbase']", "'a_m'", "'b_m'",
                                                                         "a_m + b_m"]),
-    (lambda: rs.simulate_vehicle(rs.vehicle_preset("thesis_car", "half"), rs.city_road(), ["conventional", 3], 50),
+    (lambda: rs.simulate(rs.city_road(), ["conventional", 3], 50, vehicle=rs.vehicle_preset("thesis_car", "half")),
      ["damper = 3", "Damper or one of the names"]),
 ]
 
@@ -120,8 +120,8 @@ def test_a_damper_by_name_is_the_damper_of_that_name():
         by_object = rs.simulate(road, rs.damper(name), duration_s=3.0).metrics()
         assert by_name.equals(by_object), name
     car = rs.vehicle_preset("thesis_car", "half")
-    assert rs.simulate_vehicle(car, road, "conventional", 50.0, 3.0).metrics().equals(
-        rs.simulate_vehicle(car, road, rs.conventional(), 50.0, 3.0).metrics())
+    assert rs.simulate(road, "conventional", 50.0, 3.0, vehicle=car).metrics().equals(
+        rs.simulate(road, rs.conventional(), 50.0, 3.0, vehicle=car).metrics())
 
 
 def test_a_profile_in_millimetres_read_as_metres_is_refused(tmp_path):

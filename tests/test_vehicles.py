@@ -37,7 +37,7 @@ def test_half_car_with_dynamic_index_one_is_two_quarter_cars(city):
     model = replace(model, pitch_inertia_kgm2=model.body_mass_kg * model.a_m * model.b_m)
     assert model.dynamic_index == pytest.approx(1.0, rel=1e-15)
     damper = rs.linear(1200.0)
-    run = V.simulate(model, city, damper, 50.0, 8.0)
+    run = rs.simulate(city, damper, 50.0, 8.0, vehicle=model)
     dt = run.case.dt_s
     front, rear = model.corners()
     q_front = rs.simulate(city, damper, 50.0, 8.0, vehicle=front, dt_s=dt)
@@ -46,7 +46,7 @@ def test_half_car_with_dynamic_index_one_is_two_quarter_cars(city):
     _assert_round_off(_corner_columns(run, "f"), _quarter_columns(q_front))
     _assert_round_off(_corner_columns(run, "r"), _quarter_columns(q_rear))
     # and the coupling is real: away from index 1 the front differs from its quarter car
-    other = V.simulate(replace(model, pitch_inertia_kgm2=0.7 * model.pitch_inertia_kgm2), city, damper, 50.0, 8.0)
+    other = rs.simulate(city, damper, 50.0, 8.0, vehicle=replace(model, pitch_inertia_kgm2=0.7 * model.pitch_inertia_kgm2))
     diff = np.max(np.abs(_corner_columns(other, "f")[:, 0] - _quarter_columns(q_front)[:, 0]))
     assert diff > 1e-3 * np.max(np.abs(_quarter_columns(q_front)[:, 0]))
 
@@ -55,7 +55,7 @@ def test_full_car_on_identical_tracks_with_dynamic_index_one_is_four_quarter_car
     model = V.thesis_car("full")
     model = replace(model, pitch_inertia_kgm2=model.body_mass_kg * model.a_m * model.b_m)
     damper = rs.linear(1200.0)
-    run = V.simulate(model, city, damper, 40.0, 6.0, coherence="identical")
+    run = rs.simulate(city, damper, 40.0, 6.0, coherence="identical", vehicle=model)
     dt = run.case.dt_s
     corners = dict(zip(model.wheels, model.corners()))
     for w in model.wheels:
@@ -74,7 +74,7 @@ def test_full_car_with_roll_index_one_splits_left_and_right():
     speed_kmh = model.wheelbase_m * f_hz * 3.6  # delay L/v = one period
     sine = rs.SineRoad(0.01, f_hz)
     damper = rs.linear(1200.0)
-    run = V.simulate(model, sine, damper, speed_kmh, 6.0, right_phase_rad=math.pi)
+    run = rs.simulate(sine, damper, speed_kmh, 6.0, right_phase_rad=math.pi, vehicle=model)
     q = rs.simulate(sine, damper, None, 6.0, vehicle=model.corners()[0], dt_s=run.case.dt_s)
     ref = _quarter_columns(q)
     _assert_round_off(_corner_columns(run, "fl"), ref)
@@ -102,8 +102,7 @@ def test_linear_response_matches_state_space_with_wheelbase_filter(kind, left_ri
     speed_kmh = 60.0
     freqs = np.array([0.5, 1.0, 1.4, 2.5, 5.0, 9.0, 12.0, 15.0])
     amp = 0.002  # small enough that no tyre leaves the road at wheel hop
-    cases = [V.prepare(model, rs.SineRoad(amp, f), rs.linear(c), speed_kmh, 12.0 + 4.0 / f,
-                       right_phase_rad=math.pi if left_right == "anti_phase" else 0.0) for f in freqs]
+    cases = [rs.simulation.prepare_case(rs.SineRoad(amp, f), rs.linear(c), speed_kmh, 12.0 + 4.0 / f, right_phase_rad=math.pi if left_right == "anti_phase" else 0.0, vehicle=model) for f in freqs]
     _, ref = LM.frequency_response(model, c, freqs, speed_kmh, left_right)
     nb, nw = model.n_body, len(model.wheels)
     for (idx, rec, status), f, xref in zip(run_cases(cases), freqs, ref):
@@ -132,7 +131,7 @@ def test_wheelbase_filter_is_what_the_rear_sees():
     _, x_whole = LM.frequency_response(model, 1300.0, [f], whole_period)
     assert abs(x_half[0, 0]) < 1e-12 * abs(x_whole[0, 0])
     assert abs(x_whole[0, 2]) < 1e-12 * abs(x_half[0, 2])
-    run = V.simulate(model, rs.SineRoad(0.002, f), rs.linear(1300.0), half_period, 16.0)
+    run = rs.simulate(rs.SineRoad(0.002, f), rs.linear(1300.0), half_period, 16.0, vehicle=model)
     bounce = _steady_amplitude(run.t, run.body("disp")[:, 0], f, 4)
     pitch = _steady_amplitude(run.t, run.body("disp")[:, 1], f, 4)
     assert abs(pitch) == pytest.approx(abs(x_half[0, 2]) * 0.002, rel=5e-3)  # the 0.5 %
@@ -147,7 +146,7 @@ def test_energy_balance_every_model(city, kind):
 
         b = energy_balance(rs.simulate(city, damper, 50.0, 20.0))
     else:
-        run = V.simulate(V.thesis_car(kind), city, damper, 50.0, 20.0)
+        run = rs.simulate(city, damper, 50.0, 20.0, vehicle=V.thesis_car(kind))
         assert run.metrics()["max_liftoff_fraction"] == 0.0
         b = run.energy_balance()
     lost = b["damper_j"] + b["tyre_damping_j"] + b["stored_change_j"]
@@ -159,11 +158,11 @@ def test_energy_balance_every_model(city, kind):
 def test_step_halving_changes_no_metric_by_more_than_a_tenth_of_a_percent(city):
     model = V.thesis_car("full")
     damper = rs.regenerative("continuous_symmetric")
-    coarse = V.simulate(model, city, damper, 50.0, 12.0)
+    coarse = rs.simulate(city, damper, 50.0, 12.0, vehicle=model)
     # the fine run recorded on the coarse run's grid, so the metrics see the same sample times and the
     # difference is the integrator's (the FFT of a record sampled twice as fast weighs its ends
     # differently: 0.12 % on the Wd lateral RMS of this 10 s window)
-    fine = V.simulate(model, city, damper, 50.0, 12.0, dt_s=coarse.case.dt_s / 2, record_dt_s=coarse.case.dt_s)
+    fine = rs.simulate(city, damper, 50.0, 12.0, dt_s=coarse.case.dt_s / 2, record_dt_s=coarse.case.dt_s, vehicle=model)
     assert np.array_equal(fine.t, coarse.t)
     a, b = coarse.metrics(), fine.metrics()
     for k in a.index:
@@ -292,7 +291,7 @@ def test_full_car_roll_follows_the_coherence(city):
     model = V.thesis_car("full")
     rolls = {}
     for coh in ("identical", "ammon", "isotropic", "independent"):
-        run = V.simulate(model, city, rs.linear(1300.0), 50.0, 10.0, coherence=coh)
+        run = rs.simulate(city, rs.linear(1300.0), 50.0, 10.0, coherence=coh, vehicle=model)
         rolls[coh] = run.metrics()["rms_roll_acc_radps2"]
     assert rolls["identical"] < 1e-9
     # the roll input of bin k is 2 |c_k|^2 (1 - rho_k); on this road rho_ammon > rho_isotropic at every n
@@ -335,11 +334,11 @@ def test_bad_vehicle_input_is_named(field, value, match):
 
 def test_bad_road_input_is_named(tmp_path, city):
     with pytest.raises(rs.ParameterError, match="coherence = 'gaussian'.*isotropic"):
-        V.simulate(V.thesis_car(), city, None, 50.0, 1.0, coherence="gaussian")
+        rs.simulate(city, None, 50.0, 1.0, coherence="gaussian", vehicle=V.thesis_car())
     with pytest.raises(rs.ParameterError, match="speed_kmh"):
-        V.simulate(V.thesis_car(), city, None, None, 1.0)
+        rs.simulate(city, None, None, 1.0, vehicle=V.thesis_car())
     with pytest.raises(rs.ParameterError, match="4 wheels"):
-        V.simulate(V.thesis_car(), city, [rs.conventional()] * 2, 50.0, 1.0)
+        rs.simulate(city, [rs.conventional()] * 2, 50.0, 1.0, vehicle=V.thesis_car())
     p = tmp_path / "pair.csv"
     rows = ["distance_m,left_mm,right_mm"] + [f"{0.1 * k:.1f},{k % 3},{k % 5}" for k in range(20)]
     rows += [f"{0.1 * k:.1f},{k % 3}," for k in range(20, 25)]
@@ -356,7 +355,7 @@ def test_measured_pair_drives_the_full_car(tmp_path):
     p = tmp_path / "pair.csv"
     p.write_text("distance_m,left_m,right_m\n" + "\n".join(f"{a:.2f},{b:.6f},{c:.6f}" for a, b, c in zip(x, left, right)))
     pair = read_track_pair_csv(p, detrend=False)
-    run = V.simulate(V.thesis_car(), pair, rs.conventional(), 36.0, 10.0)
+    run = rs.simulate(pair, rs.conventional(), 36.0, 10.0, vehicle=V.thesis_car())
     roads = run.case.roads
     # the rear wheels read the profile one wheelbase behind the front ones
     xo_f, _ = roads[0].sample(10.0, run.case.dt_s, 10)
@@ -378,9 +377,8 @@ def test_parallel_units_are_one_generator_with_divided_resistances(city):
     assert c.battery_resistance_ohm * n == pytest.approx(thesis_c.battery_resistance_ohm, rel=1e-15)
     assert g.motor_constant == thesis_g.motor_constant
     law = V.vehicle_damper(bus, "continuous_symmetric")
-    run = V.simulate(bus, city, law, 50.0, 10.0, generator=g, circuit=c)
-    unit = V.simulate(bus, city, replace(law, law=V.scale_law(law.law, 1.0 / n)), 50.0, 10.0, generator=thesis_g,
-                      circuit=thesis_c)
+    run = rs.simulate(city, law, 50.0, 10.0, generator=g, circuit=c, vehicle=bus)
+    unit = rs.simulate(city, replace(law, law=V.scale_law(law.law, 1.0 / n)), 50.0, 10.0, generator=thesis_g, circuit=thesis_c, vehicle=bus)
     # not the same motion (the unit alone gives 1/n of the force), so compare one instant's circuit law:
     # the total current at a given Zdot is n times a unit's at the unit's share of the target
     from regen_suspension.circuit import damper_force
@@ -398,7 +396,7 @@ def test_parallel_units_are_one_generator_with_divided_resistances(city):
     # and the coil sizing keeps the current (F / k) of the car: the battery gets far less
     g2, c2, n2 = V.sized_circuit(bus, sizing="coil")
     assert n2 == 1 and g2.motor_constant == pytest.approx(thesis_g.motor_constant * V.preset_law_scale(bus))
-    coil = V.simulate(bus, city, law, 50.0, 10.0, generator=g2, circuit=c2).metrics()
+    coil = rs.simulate(city, law, 50.0, 10.0, generator=g2, circuit=c2, vehicle=bus).metrics()
     assert run.metrics()["total_energy_wh_per_km"] > 3 * coil["total_energy_wh_per_km"]
     assert unit.metrics()["total_energy_wh_per_km"] > 0
 
@@ -413,8 +411,8 @@ def test_kernel_matches_solve_ivp_on_the_same_rhs(kind):
     model = V.thesis_car(kind)
     sine = rs.SineRoad(0.01, 2.0)
     damper = rs.regenerative("continuous_symmetric")
-    case = V.prepare(model, sine, damper, 40.0, 3.0, right_phase_rad=1.0)
-    run = V.simulate(model, sine, damper, 40.0, 3.0, right_phase_rad=1.0)
+    case = rs.simulation.prepare_case(sine, damper, 40.0, 3.0, right_phase_rad=1.0, vehicle=model)
+    run = rs.simulate(sine, damper, 40.0, 3.0, right_phase_rad=1.0, vehicle=model)
     f = rs.make_rhs(case)
     sol = solve_ivp(f, (0, 3.0), case.y0, method="DOP853", rtol=1e-11, atol=1e-13, t_eval=run.t)
     nb = model.n_body
@@ -444,9 +442,9 @@ def test_unrolled_kernels_are_the_generic_kernel_to_the_last_bit(city):
         simulation.prepare_case(city, rs.regenerative(), 50.0, 4.0),
         simulation.prepare_case(rs.SineRoad(0.02, 8.0), rs.fixed_re(30.0), None, 3.0),
         simulation.prepare_case(city, rs.regenerative("continuous_asymmetric", "voltage_switched"), 60.0, 3.0),
-        V.prepare(V.thesis_car("half"), rs.SineRoad(0.01, 1.5), rs.regenerative(), 40.0, 3.0),
-        V.prepare(V.thesis_car("full"), city, rs.fixed_re(20.0), 50.0, 3.0),
-        V.prepare(V.thesis_car("full"), city, rs.regenerative("continuous_symmetric"), 70.0, 3.0),
+        rs.simulation.prepare_case(rs.SineRoad(0.01, 1.5), rs.regenerative(), 40.0, 3.0, vehicle=V.thesis_car("half")),
+        rs.simulation.prepare_case(city, rs.fixed_re(20.0), 50.0, 3.0, vehicle=V.thesis_car("full")),
+        rs.simulation.prepare_case(city, rs.regenerative("continuous_symmetric"), 70.0, 3.0, vehicle=V.thesis_car("full")),
     ]
     unrolled = [rec.copy() for _, rec, _ in run_cases(cases())]
     generic = [rec.copy() for _, rec, _ in run_cases(cases(), generic=True)]
@@ -467,8 +465,7 @@ def test_the_vehicle_panel_runs_the_sizing_its_hint_names():
     runs = {}
     for sizing in ("units", "coil"):
         g, c, n = V.sized_circuit(bus, sizing=sizing)
-        runs[sizing] = V.simulate(bus, road, law, 30.0, RW.VEHICLE_RUN_S, generator=g, circuit=c,
-                                  record_dt_s=RW.RECORD_DT_S).metrics()["total_energy_wh_per_km"]
+        runs[sizing] = rs.simulate(road, law, 30.0, RW.VEHICLE_RUN_S, generator=g, circuit=c, record_dt_s=RW.RECORD_DT_S, vehicle=bus).metrics()["total_energy_wh_per_km"]
     assert panel.result["metrics"]["total_energy_wh_per_km"] == runs["units"] != runs["coil"]
     panel.controls["vehicle"].value = "thesis car"
     assert "1 thesis generator side by side per wheel" in panel.notes["vehicle"].value
@@ -492,14 +489,14 @@ def test_one_make_rhs_for_every_model_and_the_quarter_car_is_one_of_them():
 def test_every_model_has_the_same_guards(city):
     car = V.thesis_car("full")
     with pytest.raises(rs.ParameterError, match="max_input_hz = 500 Hz"):
-        V.prepare(car, rs.SineRoad(0.01, 1e6), rs.regenerative(), 40.0, 1.0)
+        rs.simulation.prepare_case(rs.SineRoad(0.01, 1e6), rs.regenerative(), 40.0, 1.0, vehicle=car)
     with pytest.raises(rs.ParameterError, match="max_input_hz = 5 Hz"):
-        V.prepare(car, rs.SineRoad(0.01, 8.0), rs.regenerative(), 40.0, 1.0, max_input_hz=5.0)
+        rs.simulation.prepare_case(rs.SineRoad(0.01, 8.0), rs.regenerative(), 40.0, 1.0, max_input_hz=5.0, vehicle=car)
     with pytest.raises(rs.ParameterError, match="more than max_memory_mb = 1"):
-        V.prepare(car, city, rs.regenerative(), 50.0, 60.0, max_memory_mb=1.0)
+        rs.simulation.prepare_case(city, rs.regenerative(), 50.0, 60.0, max_memory_mb=1.0, vehicle=car)
     with pytest.raises(rs.ParameterError, match="speed_kmh = '50': must be a number"):
-        V.prepare(car, city, rs.regenerative(), "50", 1.0)
-    fine = V.prepare(car, city, rs.regenerative(), 50.0, 1.0, dt_max_s=2e-4)
+        rs.simulation.prepare_case(city, rs.regenerative(), "50", 1.0, vehicle=car)
+    fine = rs.simulation.prepare_case(city, rs.regenerative(), 50.0, 1.0, dt_max_s=2e-4, vehicle=car)
     assert fine.dt_s <= 2e-4
 
 
@@ -518,3 +515,18 @@ def test_the_quarter_car_run_is_its_own_corner_and_balances_like_a_vehicle(city)
                  "damper_j": float(np.trapezoid(c["pod_w"], t)),
                  "tyre_damping_j": float(np.trapezoid(v.ct_ns_per_m * (c["vu_mps"] - c["road_mps"]) ** 2, t)),
                  "stored_change_j": float(stored[-1] - stored[0])}
+
+
+def test_one_prepare_and_one_simulate_for_every_model(city):
+    # the quarter car and the half and full car go through the same prepare_case and simulate; the
+    # model decides the case and the run, and the vehicle-only arguments are refused for the quarter car
+    full = V.thesis_car("full")
+    case = rs.simulation.prepare_case(city, rs.regenerative(), 50.0, 2.0, vehicle=full, coherence="ammon")
+    assert isinstance(case, V.VehicleCase) and case.info["coherence"] == "ammon"
+    run = rs.simulate(city, rs.regenerative(), 50.0, 2.0, vehicle=full, coherence="ammon")
+    assert isinstance(run, V.VehicleRun) and np.array_equal(run.records, case.result(
+        next(rec for _, rec, _ in run_cases([case]))).records)
+    quarter = rs.simulate(city, rs.regenerative(), 50.0, 2.0)
+    assert isinstance(quarter, rs.Run) and quarter.corner("") is quarter
+    with pytest.raises(rs.ParameterError, match=r"\['coherence'\] given for the quarter car"):
+        rs.simulate(city, rs.regenerative(), 50.0, 2.0, coherence="ammon")

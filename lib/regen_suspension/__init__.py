@@ -18,7 +18,7 @@ Public API::
     rs.make_rhs(p, xo, vo)   # plain f(t, y) for scipy.integrate.solve_ivp
 
     car = rs.vehicle_preset("thesis_car", "full")            # half and full cars on the same core
-    rs.simulate_vehicle(car, rs.city_road(), rs.vehicle_damper(car, "continuous_symmetric"), 50).metrics()
+    rs.simulate(rs.city_road(), rs.vehicle_damper(car, "continuous_symmetric"), 50, vehicle=car).metrics()
 """
 from . import jit_cache  # first: numba's cache is keyed to the source before anything is compiled
 from . import paths
@@ -36,7 +36,6 @@ from .simulation import CHANNELS, Run, SimulationError, simulate
 from . import sweeps, tracks, vehicles
 from .tracks import TrackPair, read_track_pair_csv
 from .vehicles import (Axle, VehicleModel, VehicleRun, sized_generator, vehicle_damper, vehicle_preset)
-from .vehicles import simulate as simulate_vehicle
 from .sweeps import grid_sweep, sine_sweep, speed_sweep
 
 #: {column: description with unit} of :attr:`Run.df`
@@ -67,5 +66,5 @@ __all__ = [
     "sine_metrics", "road_metrics", "road_psds", "welch_psd", "weighted_rms", "wk_weighting",
     "power_split", "required_re", "charging_threshold_mps", "fixed_re_force", "CHANNEL_DOCS", "paths",
     "STATE_LAYOUT", "wd_weighting", "vehicles", "tracks", "VehicleModel", "VehicleRun", "Axle", "vehicle_preset",
-    "vehicle_damper", "sized_generator", "simulate_vehicle", "TrackPair", "read_track_pair_csv",
+    "vehicle_damper", "sized_generator", "TrackPair", "read_track_pair_csv",
 ]

@@ -122,6 +122,9 @@ class Case:
         """The result object of this case's records: a :class:`Run` (a vehicle case gives its own)."""
         return Run(self, records, copy)
 
+    #: :func:`simulate` copies the quarter car's channels into columns of their own (a vehicle run keeps its buffer)
+    copy_result = True
+
     # the model the kernel integrates: the quarter car is one body coordinate on one wheel
     @property
     def wheel_params(self) -> np.ndarray:
@@ -276,12 +279,24 @@ def prepare_case(road: Road, damper: Damper | None = None, speed_kmh: float | No
                  circuit: CircuitParams | None = None, dt_s: float | None = None, record_from_s: float = 0.0,
                  stride: int = 1, name: str = "", max_input_hz: float = MAX_INPUT_HZ,
                  max_memory_mb: float = MAX_MEMORY_MB, record_dt_s: float | None = None,
-                 dt_max_s: float = DT_MAX_S) -> Case:
-    """Build one :class:`Case` (validated, size checked) without running it.
+                 dt_max_s: float = DT_MAX_S, **vehicle_kw) -> Case:
+    """Build one case of any model (validated, size checked) without running it.
+
+    ``vehicle``: the quarter car's :class:`~regen_suspension.parameters.VehicleParams` (Table 2.3 by
+    default), or a half or full car (:class:`~regen_suspension.vehicles.VehicleModel`, whose case
+    this returns; it also takes ``coherence`` and ``right_phase_rad``, and one damper per wheel).
 
     Raises :class:`ParameterError` for an input frequency above ``max_input_hz`` (Hz) and for a case
     whose estimated memory exceeds ``max_memory_mb`` (MB), before anything large is allocated.
     """
+    if hasattr(vehicle, "prepare_case"):  # a half or full car prepares its own case, with the same guards
+        return vehicle.prepare_case(road, damper, speed_kmh, duration_s, generator=generator, circuit=circuit,
+                                    dt_s=dt_s, record_from_s=record_from_s, stride=stride, name=name,
+                                    max_input_hz=max_input_hz, max_memory_mb=max_memory_mb, record_dt_s=record_dt_s,
+                                    dt_max_s=dt_max_s, **vehicle_kw)
+    if vehicle_kw:
+        raise ParameterError(f"{sorted(vehicle_kw)} given for the quarter car: they apply to a half or full car "
+                             "(vehicle = rs.vehicle_preset(...)), or are misspelt")
     if not isinstance(road, Road):
         hint = " (road and damper swapped?)" if isinstance(road, (Damper, str)) else ""
         shown = f"{type(road).__name__} {road.name!r}" if isinstance(road, Damper) else repr(road)
@@ -501,8 +516,13 @@ class Run:
 def simulate(road: Road, damper: Damper | None = None, speed_kmh: float | None = None, duration_s: float | None = None,
              *, vehicle=None, generator=None, circuit=None, dt_s=None, record_from_s=0.0, stride=1, name="",
              max_input_hz: float = MAX_INPUT_HZ, max_memory_mb: float = MAX_MEMORY_MB,
-             record_dt_s: float | None = None) -> Run:
-    """Run one scenario and return a :class:`Run` (time-indexed DataFrame in ``.df``).
+             record_dt_s: float | None = None, **vehicle_kw) -> Run:
+    """Run one scenario of any model and return its run (time-indexed DataFrame in ``.df``).
+
+    The quarter car gives a :class:`Run`; a half or full car (``vehicle`` a
+    :class:`~regen_suspension.vehicles.VehicleModel`) its
+    :class:`~regen_suspension.vehicles.VehicleRun`, whose ``corner(wheel)`` is each wheel's
+    quarter-car :class:`Run` (the quarter car's ``corner("")`` is itself).
 
     Parameters
     ----------
@@ -515,7 +535,8 @@ def simulate(road: Road, damper: Damper | None = None, speed_kmh: float | None =
     duration_s : float, optional
         Simulated time, s. Default: 20 s for a sine, the road length / speed otherwise.
     vehicle, generator, circuit : optional
-        Parameter objects; the thesis's by default.
+        Parameter objects; the thesis's by default. ``vehicle`` may be a half or full car; it then
+        also takes ``coherence`` and ``right_phase_rad`` (:func:`prepare_case`).
     dt_s : float, optional
         Time step, s; chosen automatically by default (:func:`choose_dt`).
     record_from_s, stride : optional
@@ -537,11 +558,22 @@ def simulate(road: Road, damper: Damper | None = None, speed_kmh: float | None =
         The run diverged (names the case and the time).
     """
     case = prepare_case(road, damper, speed_kmh, duration_s, vehicle, generator, circuit, dt_s, record_from_s, stride, name,
-                        max_input_hz, max_memory_mb, record_dt_s)
-    (_, rec, status), = run_cases([case], memory_mb=1e9)
-    if status >= 0:
-        raise SimulationError(divergence_message(case, status))
-    return Run(case, rec)
+                        max_input_hz, max_memory_mb, record_dt_s, **vehicle_kw)
+    return run_all([case], memory_mb=1e9, copy=case.copy_result)[0]
+
+
+def run_all(cases: list, memory_mb: float = 100.0, copy: bool = True) -> list:
+    """Run prepared cases of any models in parallel batches: each case's run, in order.
+
+    Raises :class:`SimulationError` naming the first case that diverged (:func:`run_many` records
+    failures instead). ``copy=False`` only where the batch's buffer is not reused (one batch).
+    """
+    runs = [None] * len(cases)
+    for idx, rec, status in run_cases(list(cases), memory_mb):
+        if status >= 0:
+            raise SimulationError(divergence_message(cases[idx], status))
+        runs[idx] = cases[idx].result(rec, copy)
+    return runs
 
 
 def run_many(cases: list[Case], metric_fn, errors: str = "record") -> pd.DataFrame:

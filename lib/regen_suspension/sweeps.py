@@ -327,8 +327,8 @@ def point_case(point: dict, record_dt_s: float = 1e-3):
     if pt["seat_fraction"] is not None:
         m = m.with_seat_at(pt["seat_fraction"])
     g, c, _n = VH.sized_circuit(m, gen, circ, sizing)
-    return VH.prepare(m, road, VH.vehicle_damper(m, pt["damper"], policy, pt["re_ohm"]), pt["speed_kmh"], None,
-                      generator=g, circuit=c, coherence=pt["coherence"] or "isotropic", record_dt_s=record_dt_s)
+    return prepare_case(road, VH.vehicle_damper(m, pt["damper"], policy, pt["re_ohm"]), pt["speed_kmh"], None, vehicle=m,
+                        generator=g, circuit=c, coherence=pt["coherence"] or "isotropic", record_dt_s=record_dt_s)
 
 
 def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1e-3, energy: bool = True,

@@ -15,7 +15,7 @@ import pandas as pd
 
 from . import vehicles as VH
 from .parameters import ParameterError, check_positive, thesis_generator
-from .simulation import prepare_case, run_many, simulate
+from .simulation import prepare_case, run_all, run_many, simulate
 
 #: steps from four uncoupled quarter cars to the preset (:meth:`VehicleStudy.full_vs_quarter`)
 LADDER = ("1 rear road (uncoupled corners)", "2 + weight split", "3 + pitch coupling",
@@ -70,8 +70,8 @@ class VehicleStudy:
     def case(self, model, road, law: str, speed_kmh: float, sizing: str = "units", **kw):
         """A prepared vehicle case of ``model`` with damper ``law`` on ``road``: ``run_s`` long."""
         g, c, _ = self.circuit(model, sizing)
-        return VH.prepare(model, road, self.damper(model, law), speed_kmh, self.run_s, generator=g, circuit=c,
-                          record_dt_s=self.record_dt_s, **kw)
+        return prepare_case(road, self.damper(model, law), speed_kmh, self.run_s, vehicle=model, generator=g, circuit=c,
+                            record_dt_s=self.record_dt_s, **kw)
 
     def quarter_case(self, preset: str, road, law: str, speed_kmh: float):
         """The preset's quarter car (:func:`~regen_suspension.vehicles.preset_quarter`) with the same law and generator."""
@@ -86,7 +86,7 @@ class VehicleStudy:
         """The full car's seat comfort, road load and harvest on each road: ``<road>_<metric>`` keys."""
         car = self.preset(vehicle)
         out = {}
-        for rname, run in zip(roads, VH.run_all([self.case(car, road, damper, speed_kmh) for road in roads.values()])):
+        for rname, run in zip(roads, run_all([self.case(car, road, damper, speed_kmh) for road in roads.values()])):
             m = run.metrics()
             out |= {f"{rname}_rms_acc_mps2": m["seat_rms_acc_mps2"], f"{rname}_seat_wk_rms_mps2": m["seat_wk_rms_mps2"],
                     f"{rname}_seat_vtv_mps2": m["seat_vtv_mps2"], f"{rname}_max_dlc": m["max_dlc"],
@@ -116,7 +116,7 @@ class VehicleStudy:
                 for label, m, coh in self.ladder(car):
                     cases.append(self.case(m, road, law, speed_kmh, coherence=coh))
                     keys.append((rname, law, label))
-        runs = VH.run_all(cases)
+        runs = run_all(cases)
         qv = VH.preset_quarter(vehicle)
         quarter = {}
         for rname, road in roads.items():
@@ -147,7 +147,7 @@ class VehicleStudy:
                 cases.append(self.case(car, road, damper, speed_kmh, coherence=coh))
                 keys.append((rname, coh))
         rows = []
-        for (rname, coh), run in zip(keys, VH.run_all(cases)):
+        for (rname, coh), run in zip(keys, run_all(cases)):
             m = run.metrics()
             rows.append({"road": rname, "coherence": coh, "total_wh_per_km": m.get("total_energy_wh_per_km", 0.0),
                          "total_mean_pod_w": m["total_mean_pod_w"], "rms_roll_acc_radps2": m["rms_roll_acc_radps2"],
@@ -171,7 +171,7 @@ class VehicleStudy:
                     cases.append(self.case(car, road, law, s))
                     keys.append((rname, s, law))
                     qcases.append(self.quarter_case(vehicle, road, law, s))
-        full = [r.metrics() for r in VH.run_all(cases)]
+        full = [r.metrics() for r in run_all(cases)]
         qm = run_many(qcases, lambda run: run.metrics())
         rows = []
         for i, (rname, s, law) in enumerate(keys):
@@ -206,7 +206,7 @@ class VehicleStudy:
                         cases.append(self.case(m, road, law, s, sizing))
                         keys.append((label, rname, s, law))
         rows = []
-        for (label, rname, s, law), run in zip(keys, VH.run_all(cases)):
+        for (label, rname, s, law), run in zip(keys, run_all(cases)):
             m = run.metrics()
             w = run.model.wheels
             rows.append({"vehicle": label, "road": rname, "speed_kmh": s, "damper": law,

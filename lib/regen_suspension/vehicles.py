@@ -35,7 +35,7 @@ from .model import pack_params
 from .parameters import (G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive,
                          thesis_circuit, thesis_generator, thesis_vehicle)
 from .roads import MeasuredRoad, RandomRoad, SineRoad
-from .simulation import CHANNELS, Case, Run, SimulationError, divergence_message, run_cases
+from .simulation import CHANNELS, Case, Run
 from .tracks import TrackPair, check_coherence, wheel_roads
 
 
@@ -209,6 +209,10 @@ class VehicleModel(_Validated):
             raise ParameterError(f"seat_fraction = {f!r}: must be in [0, 1] (0 over the rear axle, 1 over the front)")
         return self.with_seat(x_m=-self.b_m + f * self.wheelbase_m)
 
+    def prepare_case(self, road, damper=None, speed_kmh: float | None = None, duration_s: float | None = None, **kw):
+        """This model's case: what :func:`regen_suspension.simulation.prepare_case` returns for it (:func:`prepare`)."""
+        return prepare(self, road, damper, speed_kmh, duration_s, **kw)
+
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("kind", "name", "body_mass_kg", "pitch_inertia_kgm2", "roll_inertia_kgm2",
                                            "a_m", "b_m", "track_m", "seat_x_m", "seat_y_m", "seat_h_m")}
@@ -316,6 +320,8 @@ class VehicleCase(Case):
     def result(self, records, copy=True):
         return VehicleRun(self, records, copy)
 
+    copy_result = False  # its one record buffer is the run's own
+
     def inputs(self):
         parts = [r.sample(self.speed_mps, self.dt_s, self.n_steps) for r in self.roads]
         return np.concatenate([x for x, _ in parts]), np.concatenate([v for _, v in parts])
@@ -340,7 +346,16 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
             *, generator=None, circuit=None, coherence: str = "isotropic", right_phase_rad: float = 0.0,
             dt_s=None, record_from_s: float = 0.0, stride: int = 1, record_dt_s=None, name: str = "",
             max_input_hz: float = S.MAX_INPUT_HZ, max_memory_mb: float = S.MAX_MEMORY_MB, dt_max_s: float = S.DT_MAX_S):
-    """Build one vehicle case (validated, size checked) without running it; see :func:`simulate`.
+    """Build one vehicle case (validated, size checked) without running it.
+
+    Called as :func:`regen_suspension.simulation.prepare_case` with ``vehicle=model``, which
+    documents the arguments; here also ``coherence`` (:data:`~regen_suspension.tracks.COHERENCE_MODELS`,
+    the left/right tracks of a random road), ``right_phase_rad`` (a sine's right track) and one
+    damper per wheel (a list in :attr:`VehicleModel.wheels` order). ``road``: a sine (both tracks,
+    the rear delayed), a random road (left and right tracks with ``coherence``; the half car drives
+    the left one), a measured profile (both tracks) or a :class:`~regen_suspension.tracks.TrackPair`
+    (e.g. :func:`~regen_suspension.tracks.read_track_pair_csv`). ``duration_s`` defaults to 20 s on a
+    sine, and to the road length less the wheelbase, over the speed, otherwise.
 
     The guards of every model (:func:`~regen_suspension.simulation.prepare_case`): an input frequency
     above ``max_input_hz`` (Hz) and a case whose estimated memory exceeds ``max_memory_mb`` (MB) are
@@ -543,41 +558,6 @@ class VehicleRun:
         return f"VehicleRun({self.params['case']!r}, {self.t.size} samples, dt={self.case.dt_s:g} s)"
 
 
-def simulate(model: VehicleModel, road, damper=None, speed_kmh: float | None = None, duration_s: float | None = None,
-             **kw) -> VehicleRun:
-    """Run one half- or full-car scenario on the quarter car's compiled integrator.
-
-    Parameters
-    ----------
-    model : VehicleModel
-        From :func:`vehicle_preset` or built directly.
-    road : Road or TrackPair
-        A sine (both tracks, the rear delayed), a random road (left and right tracks with
-        ``coherence``; the half car drives the left one), a measured profile (both tracks) or a
-        :class:`~regen_suspension.tracks.TrackPair` (e.g. :func:`~regen_suspension.tracks.read_track_pair_csv`).
-    damper : Damper or list of Damper
-        One for every wheel, or one per wheel in :attr:`VehicleModel.wheels` order.
-    speed_kmh : float
-        Vehicle speed, km/h (> 0).
-    duration_s : float, optional
-        Default: 20 s on a sine; the road length less the wheelbase, over the speed, otherwise.
-    **kw
-        ``generator``, ``circuit``, ``coherence`` (:data:`~regen_suspension.tracks.COHERENCE_MODELS`),
-        ``right_phase_rad`` (sine), ``dt_s``, ``record_from_s``, ``stride``, ``record_dt_s``, ``name``,
-        and the guards ``max_input_hz``, ``max_memory_mb``, ``dt_max_s`` (:func:`prepare`).
-
-    Raises
-    ------
-    ParameterError
-        Bad input, named. SimulationError: the run diverged.
-    """
-    case = prepare(model, road, damper, speed_kmh, duration_s, **kw)
-    (_, rec, status), = run_cases([case], memory_mb=1e9)
-    if status >= 0:
-        raise SimulationError(divergence_message(case, status))
-    return VehicleRun(case, rec, copy=False)  # the one case's buffer: nothing else writes it
-
-
 # ---------------------------------------------------------------- presets
 
 THESIS_CORNER_KG = 240.0  # thesis Table 2.3: Ms of the quarter car
@@ -724,19 +704,6 @@ def plausibility(model: VehicleModel, zdot_rms_mps: float = 0.1) -> "pd.DataFram
     df["ok"] = np.where(body, df["damping_ratio"].between(0.2, 0.4) & df["freq_hz"].between(0.5, 2.5),
                         df["freq_hz"].between(5.0, 20.0))
     return df
-
-
-def run_all(cases) -> list:
-    """Run prepared vehicle cases in parallel batches: a :class:`VehicleRun` for each, in order.
-
-    Raises SimulationError naming the first case that diverged.
-    """
-    out = [None] * len(cases)
-    for idx, rec, status in run_cases(list(cases)):
-        if status >= 0:
-            raise SimulationError(divergence_message(cases[idx], status))
-        out[idx] = VehicleRun(cases[idx], rec)
-    return out
 
 
 def preset_quarter(name: str = "thesis_car") -> VehicleParams:

@@ -31,12 +31,13 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from . import dampers as D, vehicles as VH
+from . import dampers as D
+from . import vehicles as VH
 from .circuit import charging_threshold_mps, fixed_re_force, required_re
 from .metrics import road_metrics, road_psds, transmissibilities
 from .parameters import thesis_circuit, thesis_generator
 from .roads import city_road, iso8608_road, offroad_road
-from .simulation import Run, SimulationError, divergence_message, prepare_case, run_cases
+from .simulation import prepare_case, run_all, simulate
 from .sweeps import sine_cases
 
 
@@ -103,20 +104,10 @@ def road_case(v: dict):
     return g, d, road, prepare_case(road, d, v["speed_kmh"], RUN_S, generator=g, record_dt_s=RECORD_DT_S)
 
 
-def run_together(cases: list) -> list:
-    """Run prepared cases in one parallel batch (both cores); a :class:`Run` for each, in order."""
-    runs = [None] * len(cases)
-    for idx, rec, status in run_cases(cases):
-        if status >= 0:
-            raise SimulationError(divergence_message(cases[idx], status))
-        runs[idx] = Run(cases[idx], rec)
-    return runs
-
-
 def road_run(v: dict):
     """(generator, damper, road, 60 s run) for the control values ``v`` of a random-road panel."""
     g, d, road, case = road_case(v)
-    return g, d, road, run_together([case])[0]
+    return g, d, road, run_all([case])[0]
 
 
 def settings_text(v: dict) -> str:
@@ -397,7 +388,7 @@ class RidePanel(Panel):
                                                               min_duration_s=PANEL_SINE_SETTLE_S,
                                                               settle_s=PANEL_SINE_SETTLE_S,
                                                               dt_max_s=PANEL_SINE_DT_MAX_S)
-        run, *sine_runs = run_together([case] + sines)
+        run, *sine_runs = run_all([case] + sines)
         if sine_runs:
             if len(self._sine_cache) > 32:
                 self._sine_cache.clear()
@@ -544,7 +535,8 @@ class VehiclePanel(Panel):
         g, c, _n = VH.sized_circuit(model, thesis_generator(flux_density_t=v["flux_density_t"]), sizing=self.sizing)
         length = max(1000.0, VEHICLE_RUN_S * v["speed_kmh"] / 3.6 + model.wheelbase_m + 1.0)
         road = road_by_choice(v["road"], v["road_factor"], length_m=length)
-        run = VH.simulate(model, road, d, v["speed_kmh"], VEHICLE_RUN_S, generator=g, circuit=c, record_dt_s=RECORD_DT_S)
+        run = simulate(road, d, v["speed_kmh"], VEHICLE_RUN_S, vehicle=model, generator=g, circuit=c,
+                       record_dt_s=RECORD_DT_S)
         m = run.metrics()
         energy = m.get("total_energy_wh_per_km", 0.0)
         return {"metrics": m, "model": model,

@@ -275,7 +275,7 @@ def _unrolled_keys() -> dict:
     city = city_road()
     figures = {
         "slider_road_case": [prepare_case(city, regenerative(), 50.0, 60.0)],
-        "full_car_road_case": [vehicles.prepare(vehicles.thesis_car("full"), city, regenerative(), 50.0, 60.0)],
+        "full_car_road_case": [prepare_case(city, regenerative(), 50.0, 60.0, vehicle=vehicles.thesis_car("full"))],
         "library_sweep": [sweeps.point_case(p) for p in sweeps.grid_points(LIBRARY_GRID)],
     }
     detail = {}
@@ -331,10 +331,10 @@ def run_benchmark() -> dict:
 
 
     car = vehicles.thesis_car("full")
-    vehicles.simulate(car, city, D.regenerative(), 50.0, 1.0)
+    rs.simulate(city, D.regenerative(), 50.0, 1.0, vehicle=car)
 
     def full_car():
-        run = vehicles.simulate(car, city, D.regenerative(), 50.0, 60.0)
+        run = rs.simulate(city, D.regenerative(), 50.0, 60.0, vehicle=car)
         assert len(run.df) > 0
 
     out["full_car_road_case_s"] = _median_time(full_car)
