@@ -43,9 +43,14 @@ numba.config.THREADING_LAYER = THREADING_LAYER
 DIVERGENCE_BOUND = 100.0  # |x| in m or |v| in m/s beyond which a run is called diverged
 N_WHEEL_CH = 11  # recorded channels per wheel: the quarter car's channels from xu_m on
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _ev(y, u, w, mdl, dy, aux):
-    """:func:`regen_suspension.model.evaluate_body` (compiled) for model ``mdl = (P, geo, inv_m, nb, hold)``."""
+    """:func:`regen_suspension.model.evaluate_body` (compiled) for model ``mdl = (P, geo, inv_m, nb, hold)``.
+
+    Inlined into its callers (numba's IR inlining): called as a function, unpacking the model tuple
+    cost the located refinement 7 % (the voltage-switched sine sweep's integration, 3.08 s against
+    2.68 s inlined, measured in one session).
+    """
     return _evaluate_body_jit(y, u, w, mdl[0], mdl[1], mdl[2], mdl[3], dy, aux, mdl[4])
 
 
@@ -463,8 +468,8 @@ def run_batch(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_a
               rec_start, stride, widths, out_off, out, status, order, bounds):
     """Run cases in parallel: worker w runs cases ``order[bounds[w]:bounds[w + 1]]`` one after another.
 
-    Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` (read only) and ``geos``; ``geos[:, 3]`` is each wheel's input delay
-    for a sine road, s.
+    Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` (read only) and
+    ``geos``; ``geos[:, 3]`` is each wheel's input delay for a sine road, s.
     """
     for w in prange(bounds.size - 1):
         for q in range(bounds[w], bounds[w + 1]):

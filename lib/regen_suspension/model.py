@@ -212,14 +212,17 @@ def make_rhs(case, road_xo=None, road_vo=None):
         raise ParameterError("make_rhs(p, road_xo, road_vo): the road displacement and rate, as functions of t, "
                              "are needed with a parameter vector")
 
-    def road(t):
-        return np.array([road_xo(t)], float), np.array([road_vo(t)], float)
+    inv_ms = p[L.INV_MS]
 
-    return _body_rhs(p.reshape(1, -1), QUARTER_GEOMETRY, np.array([p[L.INV_MS], 0.0, 0.0]), 1, road, STATE_LAYOUT)
+    def f(t, y):
+        # evaluate_body with one body coordinate over one wheel, written out with scalars (solve_ivp calls
+        # this ~10^5 times a run): the body's force is -f, its acceleration -f/Ms
+        if len(y) != N_STATE:
+            raise ParameterError(f"y has {len(y)} entries: the state is {N_STATE} entries, [{', '.join(STATE_LAYOUT)}]")
+        fs, acc_u, di, *_ = wheel_terms(y[0], y[1], y[2], y[3], y[4], road_xo(t), road_vo(t), p)
+        return [y[1], -fs * inv_ms, y[3], acc_u, di]
 
-
-#: the quarter car's body geometry: one body coordinate, one wheel under it
-QUARTER_GEOMETRY = np.array([[1.0, 0.0, 0.0]])
+    return f
 
 
 def _case_rhs(case):

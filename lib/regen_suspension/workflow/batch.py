@@ -42,7 +42,6 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-import nbformat
 import pandas as pd
 
 from ..dampers import damper as damper_by_name
@@ -219,6 +218,7 @@ def export_html(executed) -> Path:
     lab template's require.js, MathJax and mermaid scripts, all loaded from CDNs, are left out too:
     the notebooks' markdown has no LaTeX (the figures' math is drawn by matplotlib).
     """
+    import nbformat  # loads in about a second (jsonschema): not on the refusal path
     import jinja2
     from nbconvert import HTMLExporter
 
@@ -351,6 +351,7 @@ def first_effect(notebook, name: str, value, baseline, out_dir, baseline_out_dir
     one-line description naming the cell by its index in ``notebook``, or None when no output
     changed: then the parameter does nothing in this notebook.
     """
+    import nbformat  # loads in about a second (jsonschema): not on the refusal path
     from nbclient import NotebookClient
     from papermill.execute import prepare_notebook_metadata
     from papermill.iorw import load_notebook_node
@@ -395,6 +396,7 @@ def first_effect(notebook, name: str, value, baseline, out_dir, baseline_out_dir
 
 def committed_state_problems(notebook) -> list[str]:
     """What a committed notebook holds beyond its stored checked outputs (empty: it is clean)."""
+    import nbformat  # loads in about a second (jsonschema): not on the refusal path
 
     nb = nbformat.read(str(notebook), as_version=4)
     problems = []
@@ -415,7 +417,7 @@ def committed_state_problems(notebook) -> list[str]:
 
 def _committed(notebook, reference=None):
     """The committed notebook: ``reference``, else git HEAD's ``notebook``; None where there is none."""
-
+    import nbformat  # loads in about a second (jsonschema): not on the refusal path
 
     if reference is not None:
         text = Path(reference).read_text(encoding="utf-8")
@@ -439,6 +441,7 @@ def strip(notebook, reference=None) -> int:
     matches gets the committed outputs back; an edited checked cell is emptied (``--refresh-checked``
     re-creates it). Returns the number of checked cells restored.
     """
+    import nbformat  # loads in about a second (jsonschema): not on the refusal path
 
     committed = _committed(notebook, reference)
     nb = nbformat.read(str(notebook), as_version=4)
@@ -472,7 +475,7 @@ def refresh_checked_outputs(notebook) -> int:
     widgets) is stripped, so git holds no executed results. Returns the number
     of checked cells.
     """
-
+    import nbformat  # loads in about a second (jsonschema): not on the refusal path
 
     src = Path(notebook)
     with tempfile.TemporaryDirectory() as d:
