@@ -347,12 +347,6 @@ def transmissibilities(run, periods: int | None = None, window: dict | None = No
     return acc / (om * om * a), half_peak_to_peak(w["z_m"]) / a
 
 
-def _period_mean(x):
-    """Mean over a window of whole periods (trapezoid, end points shared)."""
-    x = np.asarray(x, float)
-    return float((np.sum(x) - 0.5 * (x[0] + x[-1])) / (x.size - 1))
-
-
 # ---------------------------------------------------------------- ISO 2631
 
 
