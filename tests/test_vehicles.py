@@ -522,7 +522,7 @@ def test_one_prepare_and_one_simulate_for_every_model(city):
     # model decides the case and the run, and the vehicle-only arguments are refused for the quarter car
     full = V.thesis_car("full")
     case = rs.simulation.prepare_case(city, rs.regenerative(), 50.0, 2.0, vehicle=full, coherence="ammon")
-    assert isinstance(case, V.VehicleCase) and case.info["coherence"] == "ammon"
+    assert case.model is full and case.run_type is V.VehicleRun and case.info["coherence"] == "ammon"
     run = rs.simulate(city, rs.regenerative(), 50.0, 2.0, vehicle=full, coherence="ammon")
     assert isinstance(run, V.VehicleRun) and np.array_equal(run.records, case.result(
         next(rec for _, rec, _ in run_cases([case]))).records)

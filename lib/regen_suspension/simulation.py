@@ -85,31 +85,58 @@ class SimulationError(RuntimeError):
     """A run diverged; the message names the case and the time."""
 
 
-# ------------------------------------------------------------------ kernel
 # --------------------------------------------------------------- cases
 
 
 @dataclass
 class Case:
-    """One prepared scenario: parameters, step, road and bookkeeping.
+    """One prepared scenario of any model: parameters, step, roads and bookkeeping.
 
-    The road is sampled only when the case runs (:meth:`inputs`), so a sweep
-    never holds the input samples of more cases than one batch.
+    The kernel integrates a rigid body of ``n_body`` coordinates on the wheels of ``wheel_params``;
+    the quarter car is one coordinate on one wheel, and its fields after ``info`` take their
+    defaults from ``p`` and ``road``. A half or full car (:func:`prepare_case` with a
+    :class:`~regen_suspension.vehicles.VehicleModel`) sets them all, its ``model`` and its
+    ``run_type``. The roads are sampled only when the case runs (:meth:`inputs`), so a sweep never
+    holds the input samples of more cases than one batch.
     """
 
-    p: np.ndarray
+    p: np.ndarray  #: the (first) wheel's parameter vector (:func:`~regen_suspension.model.pack_params`)
     dt_s: float
     n_steps: int
-    road: Road
+    road: Road  #: the road (a half or full car: its left track)
     speed_mps: float
     y0: np.ndarray
     rec_start: int
     stride: int
     info: dict = field(default_factory=dict)
+    wheel_params: np.ndarray = None  #: ``(n_wheels, N_PARAMS)``, one row per wheel
+    geometry: np.ndarray = None  #: ``(n_wheels, 4)``: each wheel's ``[1, x_m, y_m]`` and its input delay, s
+    inv_mass: np.ndarray = None  #: 1/M of each body coordinate (1/kg, 1/(kg m^2)), padded to 3
+    n_body: int = 1  #: body coordinates: 1 (quarter car), 2 (half car) or 3 (full car)
+    roads: tuple = ()  #: the road under each wheel
+    model: object = None  #: the half or full car (None: the quarter car of ``info['_vehicle']``)
+    state_layout: tuple = STATE_LAYOUT  #: names (with units) of the kernel's state, in order
+    run_type: type = None  #: the class of its result: :class:`Run` unless given
+    copy_result: bool = True  #: :func:`simulate` copies a quarter car's channels; a vehicle run keeps its buffer
+
+    def __post_init__(self):
+        if self.wheel_params is None:
+            self.wheel_params = self.p.reshape(1, -1)
+        if self.geometry is None:
+            self.geometry = np.array([[1.0, 0.0, 0.0, 0.0]])
+        if self.inv_mass is None:
+            self.inv_mass = np.array([self.p[L.INV_MS], 0.0, 0.0])
+        if not self.roads:
+            self.roads = (self.road,)
+        if self.run_type is None:
+            self.run_type = Run
 
     def inputs(self):
-        """Road displacement and rate on the half-step grid (2 n_steps + 1 samples each)."""
-        return self.road.sample(self.speed_mps, self.dt_s, self.n_steps)
+        """Road displacement and rate under each wheel on the half-step grid (2 n_steps + 1 samples a wheel)."""
+        if len(self.roads) == 1:
+            return self.roads[0].sample(self.speed_mps, self.dt_s, self.n_steps)
+        parts = [r.sample(self.speed_mps, self.dt_s, self.n_steps) for r in self.roads]
+        return np.concatenate([x for x, _ in parts]), np.concatenate([v for _, v in parts])
 
     @property
     def sine(self) -> np.ndarray:
@@ -119,30 +146,8 @@ class Case:
         return np.zeros(2)
 
     def result(self, records: np.ndarray, copy: bool = True):
-        """The result object of this case's records: a :class:`Run` (a vehicle case gives its own)."""
-        return Run(self, records, copy)
-
-    #: :func:`simulate` copies the quarter car's channels into columns of their own (a vehicle run keeps its buffer)
-    copy_result = True
-
-    # the model the kernel integrates: the quarter car is one body coordinate on one wheel
-    @property
-    def wheel_params(self) -> np.ndarray:
-        """``(n_wheels, N_PARAMS)`` parameter rows, one per wheel."""
-        return self.p.reshape(1, -1)
-
-    @property
-    def geometry(self) -> np.ndarray:
-        """``(n_wheels, 4)``: each wheel's row of the body geometry ``[1, x_m, y_m]`` and its input delay, s."""
-        return np.array([[1.0, 0.0, 0.0, 0.0]])
-
-    @property
-    def inv_mass(self) -> np.ndarray:
-        """1/M of each body coordinate (1/kg, 1/(kg m^2)), padded to 3."""
-        return np.array([self.p[L.INV_MS], 0.0, 0.0])
-
-    n_body = 1  #: body coordinates: 1 (quarter car), 2 (half car) or 3 (full car)
-    state_layout = STATE_LAYOUT  #: names (with units) of the kernel's state, in order
+        """The run of this case's records: a :class:`Run`, or the ``run_type`` of a half or full car."""
+        return self.run_type(self, records, copy)
 
     @property
     def width(self) -> int:

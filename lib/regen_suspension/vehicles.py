@@ -286,47 +286,6 @@ def channel_names(model: VehicleModel) -> list[str]:
     return _body_channel_names(model.kind) + [f"{c}_{w}" for w in model.wheels for c in wheel]
 
 
-@dataclass
-class VehicleCase(Case):
-    """A prepared half- or full-car scenario: the same kernel as the quarter car's, more wheels."""
-
-    model: VehicleModel = None
-    wheel_p: np.ndarray = None
-    geo4: np.ndarray = None
-    roads: tuple = ()
-
-    @property
-    def wheel_params(self):
-        return self.wheel_p
-
-    @property
-    def geometry(self):
-        return self.geo4
-
-    @property
-    def inv_mass(self):
-        out = np.zeros(3)
-        out[: self.model.n_body] = 1.0 / self.model.inertias()
-        return out
-
-    @property
-    def n_body(self):
-        return self.model.n_body
-
-    @property
-    def state_layout(self):
-        return state_layout(self.model)
-
-    def result(self, records, copy=True):
-        return VehicleRun(self, records, copy)
-
-    copy_result = False  # its one record buffer is the run's own
-
-    def inputs(self):
-        parts = [r.sample(self.speed_mps, self.dt_s, self.n_steps) for r in self.roads]
-        return np.concatenate([x for x, _ in parts]), np.concatenate([v for _, v in parts])
-
-
 def _as_pair(model: VehicleModel, road, coherence: str, right_phase_rad: float):
     if isinstance(road, TrackPair):
         return road
@@ -407,8 +366,11 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
     S.check_size(label, n_steps, dt, n_rec, need, max_memory_mb)
     nb = model.n_body
     y0 = np.zeros(2 * nb + 3 * nw)
-    case = VehicleCase(p=wheel_p[0], dt_s=dt, n_steps=n_steps, road=pair.left, speed_mps=v, y0=y0, rec_start=rec_start,
-               stride=stride, info={}, model=model, wheel_p=wheel_p, geo4=geo4, roads=roads)
+    inv_m = np.zeros(3)
+    inv_m[: model.n_body] = 1.0 / model.inertias()
+    case = Case(p=wheel_p[0], dt_s=dt, n_steps=n_steps, road=pair.left, speed_mps=v, y0=y0, rec_start=rec_start,
+                stride=stride, info={}, wheel_params=wheel_p, geometry=geo4, inv_mass=inv_m, n_body=model.n_body,
+                roads=roads, model=model, state_layout=state_layout(model), run_type=VehicleRun, copy_result=False)
     if not sine:  # start resting on the road, moving with it (least squares for the body)
         first = [r.sample(v, dt, n_steps) for r in roads]  # cached: the run samples the same arrays
         x0, v0 = np.array([x[0] for x, _ in first]), np.array([w[0] for _, w in first])
@@ -488,7 +450,7 @@ class VehicleRun:
             dmp = info["_dampers"][j]
             info.update({"case": f"{info['case']}, wheel {wheel}", "_vehicle": self.model.corners()[j],
                          "_damper": dmp, **dmp.describe(), "road": self.params.get("road", "")})
-            c = Case(self.case.wheel_p[j].copy(), self.case.dt_s, self.case.n_steps, self.case.roads[j],
+            c = Case(self.case.wheel_params[j].copy(), self.case.dt_s, self.case.n_steps, self.case.roads[j],
                      self.case.speed_mps, self.case.y0, self.case.rec_start, self.case.stride, info)
             self._corners[wheel] = Run(c, rec)
         return self._corners[wheel]
