@@ -530,3 +530,18 @@ def test_one_prepare_and_one_simulate_for_every_model(city):
     assert isinstance(quarter, rs.Run) and quarter.corner("") is quarter
     with pytest.raises(rs.ParameterError, match=r"\['coherence'\] given for the quarter car"):
         rs.simulate(city, rs.regenerative(), 50.0, 2.0, coherence="ammon")
+
+
+def test_every_run_is_a_run(city):
+    # one run type: a half or full car's run is a Run with the same protocol as the quarter car's
+    full = rs.simulate(city, rs.regenerative(), 50.0, 3.0, vehicle=V.thesis_car("full"))
+    quarter = rs.simulate(city, rs.regenerative(), 50.0, 3.0)
+    for run in (full, quarter):
+        assert isinstance(run, rs.Run)
+        assert all(isinstance(run.corner(w), rs.Run) for w in run.wheels)
+        assert run.dt_s == pytest.approx(1e-3, rel=0.5) and run.t.size == len(run.df)
+        w = run.window(1.0, 2.0)
+        assert all(len(v) == len(w[next(iter(w))]) for v in w.values()) and 0.9 < len(next(iter(w.values()))) * run.dt_s < 1.1
+        assert set(run.energy_balance()) == {"road_work_j", "damper_j", "tyre_damping_j", "stored_change_j"}
+    assert repr(full).startswith("VehicleRun(") and repr(quarter).startswith("Run(")
+    assert "force_n_fl" in full.window(1.0, 2.0) and "force_n" in quarter.window(1.0, 2.0)

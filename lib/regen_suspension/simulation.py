@@ -431,7 +431,11 @@ def divergence_message(case: Case, step: int) -> str:
 
 
 class Run:
-    """Result of one scenario.
+    """Result of one scenario: the quarter car's, and the base of every model's run.
+
+    Every run has ``case``, ``params``, ``t``, ``dt_s``, ``df``, ``wheels`` with :meth:`corner` (each
+    wheel as a quarter-car run), :meth:`body_kinetic_j`, :meth:`energy_balance` and :meth:`metrics`;
+    a half or full car's is a :class:`~regen_suspension.vehicles.VehicleRun`.
 
     Attributes
     ----------
@@ -449,13 +453,18 @@ class Run:
     def __init__(self, case: Case, records: np.ndarray, copy: bool = True):
         self.case = case
         self.params = {k: v for k, v in case.info.items() if not k.startswith("_")}
+        self.t = (case.rec_start + np.arange(records.shape[0]) * case.stride) * case.dt_s
+        self._df = None
+        self._load(records, copy)
+
+    def _load(self, records: np.ndarray, copy: bool) -> None:
+        """The quarter car's channels (a half or full car's run keeps its records instead)."""
+        case = self.case
         self.vehicle = case.info["_vehicle"]
         self.damper = case.info["_damper"]
         self.generator = case.info["_generator"]
         self.circuit = case.info["_circuit"]
-        self.t = (case.rec_start + np.arange(records.shape[0]) * case.stride) * case.dt_s
         self.cols = self._columns(records, copy)
-        self._df = None
 
     def _columns(self, rec, copy):
         cols = {name: (rec[:, q].copy() if copy else rec[:, q]) for q, (name, _) in enumerate(CHANNELS)}
@@ -486,10 +495,14 @@ class Run:
 
     def window(self, t_from_s: float, t_to_s: float | None = None) -> dict:
         """The channels (arrays) for ``t_from_s <= t <= t_to_s``."""
+        i0, i1 = self._window_index(t_from_s, t_to_s)
+        return {k: v[i0:i1] for k, v in self.cols.items()}
+
+    def _window_index(self, t_from_s: float, t_to_s: float | None) -> tuple[int, int]:
         eps = 0.25 * self.case.dt_s
         i0 = int(np.searchsorted(self.t, t_from_s - eps))
         i1 = self.t.size if t_to_s is None else int(np.searchsorted(self.t, t_to_s + eps))
-        return {k: v[i0:i1] for k, v in self.cols.items()}
+        return i0, i1
 
     #: the quarter car's one wheel (a half or full car's :class:`~regen_suspension.vehicles.VehicleRun` has more)
     wheels = ("",)
@@ -515,7 +528,7 @@ class Run:
         return metrics.road_metrics(self, **kw)
 
     def __repr__(self):
-        return f"Run({self.params['case']!r}, {self.t.size} samples, dt={self.case.dt_s:g} s)"
+        return f"{type(self).__name__}({self.params['case']!r}, {self.t.size} samples, dt={self.case.dt_s:g} s)"
 
 
 def simulate(road: Road, damper: Damper | None = None, speed_kmh: float | None = None, duration_s: float | None = None,

@@ -30,7 +30,7 @@ from . import simulation as S
 from .dampers import as_damper, regenerative
 from .dampers import damper as damper_by_name
 from .linear_model import fastest_rate, state_matrices, wheel_delays_s
-from .metrics import energy_balance, road_metrics, wd_weighting, weighted_rms
+from .metrics import road_metrics, wd_weighting, weighted_rms
 from .model import pack_params
 from .parameters import (G_MPS2, ParameterError, VehicleParams, _Validated, check_finite, check_positive,
                          thesis_circuit, thesis_generator, thesis_vehicle)
@@ -390,8 +390,8 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
     return case
 
 
-class VehicleRun:
-    """Result of one half- or full-car scenario.
+class VehicleRun(Run):
+    """Result of one half- or full-car scenario (a :class:`~regen_suspension.simulation.Run`).
 
     ``df``: time-indexed channels (:func:`channel_names`): body bounce/pitch/roll displacement,
     rate and acceleration, and every wheel's quarter-car channels with the wheel as suffix
@@ -399,25 +399,22 @@ class VehicleRun:
     point above it as the sprung mass), so every quarter-car metric applies per wheel.
     """
 
-    def __init__(self, case, records, copy: bool = True):
-        self.case = case
-        self.model = case.model
-        self.params = {k: v for k, v in case.info.items() if not k.startswith("_")}
-        self.t = (case.rec_start + np.arange(records.shape[0]) * case.stride) * case.dt_s
+    def _load(self, records, copy: bool) -> None:
+        self.model = self.case.model
         self.records = records.copy() if copy else records  # copy: the batch's buffer is reused
         self.names = channel_names(self.model)
-        self._df = None
         self._corners = {}
-
-    @property
-    def dt_s(self) -> float:
-        return self.case.dt_s * self.case.stride
 
     @property
     def df(self):
         if self._df is None:
             self._df = pd.DataFrame(self.records, columns=self.names, index=pd.Index(self.t, name="t_s"))
         return self._df
+
+    def window(self, t_from_s: float, t_to_s: float | None = None) -> dict:
+        """The channels (:func:`channel_names`, arrays) for ``t_from_s <= t <= t_to_s``."""
+        i0, i1 = self._window_index(t_from_s, t_to_s)
+        return {n: self.records[i0:i1, k] for k, n in enumerate(self.names)}
 
     def body(self, kind: str = "acc") -> np.ndarray:
         """``(n, n_body)`` body displacements (``"disp"``), rates (``"rate"``) or accelerations (``"acc"``)."""
@@ -512,12 +509,6 @@ class VehicleRun:
         """Kinetic energy of the body's bounce, pitch and roll at every sample, J."""
         return 0.5 * (self.body("rate") ** 2) @ self.model.inertias()
 
-    def energy_balance(self) -> dict:
-        """:func:`regen_suspension.metrics.energy_balance` of this run (every wheel and the body)."""
-        return energy_balance(self)
-
-    def __repr__(self):
-        return f"VehicleRun({self.params['case']!r}, {self.t.size} samples, dt={self.case.dt_s:g} s)"
 
 
 # ---------------------------------------------------------------- presets
