@@ -41,7 +41,7 @@ from . import _layout as L
 from . import metrics, unrolled
 from .circuit import power_split
 from .dampers import Damper, as_damper, regenerative
-from .integrator import DIVERGENCE_BOUND, N_WHEEL_CH, THREADING_LAYER, balance, run_batch
+from .integrator import DIVERGENCE_BOUND, N_WHEEL_CH, balance, run_batch
 from .linear_model import fastest_rate
 from .model import N_STATE, STATE_LAYOUT, pack_params
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, check_positive,

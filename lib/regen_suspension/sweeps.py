@@ -26,12 +26,13 @@ import pandas as pd
 from . import vehicles as VH
 from .dampers import Damper, as_damper, regenerative
 from .dampers import damper as damper_by_name
+from .integrator import THREADING_LAYER
 from .metrics import road_metrics, sine_metrics
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, check_positive,
                          thesis_circuit, thesis_generator, thesis_vehicle)
 from .paths import cache_dir, cached_pickle, source_key, write_atomic
 from .roads import DEFAULT_STAND_IN, Road, SineRoad, city_road, offroad_road
-from .simulation import DT_MAX_S, THREADING_LAYER, prepare_case, run_many
+from .simulation import DT_MAX_S, prepare_case, run_many
 from .tracks import check_coherence
 from .vehicles import KINDS, PRESETS, SIZINGS
 
