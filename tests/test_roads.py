@@ -165,3 +165,96 @@ def test_the_band_level_road_is_a_stand_in_and_refuses_a_right_track_it_cannot_b
     with pytest.raises(rs.ParameterError, match="band-level road.*coherence = 'identical'"):
         tracks.TrackPair.random(band, 1.5, "isotropic")
     assert tracks.TrackPair.random(band, 1.5, "identical").right is band
+
+
+# ------------------------------------------------------------------ the bumpy road (transients, same PSD)
+
+
+def _bumpy(**kw):
+    from regen_suspension.roads import BumpyRoad
+
+    base = dict(gd_n0_m3=2.3e-4, waviness=1.6, break_cpm=0.8, waviness_high=6.0, length_m=1000.0, seed=5,
+                bumps_per_km=5.0, bump_share=0.8)
+    return BumpyRoad(**{**base, **kw})
+
+
+def test_one_raised_cosine_bump_has_the_transform_the_bump_spectrum_uses():
+    from regen_suspension.roads import bump_spectrum
+
+    # a single bump, L = 1.7 m, h = 1 m, on a fine grid: |F(n)|^2 by direct quadrature against the closed form
+    L, dx = 1.7, 1e-4
+    x = np.arange(0.0, L, dx) + 0.5 * dx
+    f = 0.5 * (1.0 - np.cos(2 * math.pi * x / L))
+    n = np.array([0.05, 0.3, 1 / L, 1.0, 2.5, 7.0])
+    F = np.abs(np.exp(-2j * math.pi * np.multiply.outer(n, x)) @ f) * dx
+    closed = np.sqrt(bump_spectrum(n, (L, L)) / 2.0)  # one length: 2 |F|^2 per bump per m
+    # midpoint quadrature of a smooth bump at 17,000 points: error ~ (n dx)^2, below 1e-6 relative
+    assert np.allclose(closed, F, rtol=1e-6, atol=1e-12)
+
+
+def test_the_bumpy_road_keeps_the_psd_the_bumps_take_their_share_and_the_gaussian_part_the_rest():
+    r = _bumpy()
+    n = np.geomspace(r.n_min_cpm, r.n_max_cpm, 40001)
+    ratio = r.bump_psd(n) / r.psd(n)
+    # the height is set where the ratio peaks on an 8001-point log grid (steps of 0.09 % in n); between its points
+    # a smooth peak rises by (step/2)^2 times its curvature in log n, under 1e-4 for any curvature below 500
+    assert ratio.max() == pytest.approx(r.bump_share, rel=1e-4)
+    # the Gaussian part's Fourier series carries Gd - bumps, bin by bin: its variance is that integral
+    m = 2**18
+    hg, _ = rs.RandomRoad._profile(r, m)
+    expect = r.variance_m2() - r.bump_psd_integral(r.n_min_cpm, r.n_max_cpm)
+    # the bumps' integral is a trapezoid on the 8001-point grid, the bins' on the 1/L grid: 1e-4 between them
+    assert np.var(hg) == pytest.approx(expect, rel=1e-4)
+
+
+def test_the_bumps_alone_have_the_shot_noise_psd():
+    # 8 roads of 20 km: about 800 bumps; the bumps' variance in three bands against their expected PSD
+    bands = ((0.05, 0.3), (0.3, 1.0), (1.0, 3.0))
+    m = 2**19  # 0.04 m spacing: 13 points on the shortest bump, the band's 10 cycles/m below Nyquist
+    per = []
+    for seed in range(8):
+        r = _bumpy(length_m=20000.0, seed=seed)
+        h, _ = r.profile(m)
+        hb = h - rs.RandomRoad._profile(r, m)[0]
+        spec = np.abs(np.fft.rfft(hb)) ** 2 * 2.0 / m**2  # one-sided: the variance of each Fourier line
+        nk = np.arange(spec.size) / r.length_m
+        per.append([spec[(nk >= a) & (nk < b)].sum() for a, b in bands])
+    per = np.array(per)
+    mean, se = per.mean(axis=0), per.std(axis=0, ddof=1) / math.sqrt(len(per))
+    expect = np.array([r.bump_psd_integral(a, b) for a, b in bands])
+    # the seeds' spread sets the tolerance: 4 standard errors of the mean (a failure is then not chance)
+    assert np.all(np.abs(mean - expect) <= 4 * se), (mean, expect, se)
+    assert np.all(se < 0.2 * expect)  # and the test is sharp enough to matter: each band to 20 % or better
+
+
+def test_the_bumpy_road_is_transient_rich_and_consistent_with_itself():
+    from scipy import stats
+
+    r = _bumpy()
+    h, dh = r.profile(2**18)
+    g = rs.RandomRoad._profile(r, 2**18)[1]
+    # the point of the road: the slope (the wheel's input rate) is heavy-tailed where the Gaussian part is not
+    assert stats.kurtosis(dh) > 3.0 > abs(stats.kurtosis(g)) * 10
+    x = np.arange(0, 2**18, 997) * r.length_m / 2**18
+    assert np.allclose(r.elevation(x), h[::997], rtol=0, atol=1e-12)  # the series and the bumps, evaluated anywhere
+    # a shift of a whole number of grid points is the same profile, rolled
+    s = 37 * r.length_m / 2**18
+    hs, _ = r.with_(shift_m=s).profile(2**18)
+    assert np.allclose(hs, np.roll(h, 37), rtol=0, atol=1e-12)
+    # the off-road factor scales the PSD and so the heights by sqrt(1.5); the bumps' places stay
+    o = r.with_(road_factor=1.5)
+    assert o.bump_height_m == pytest.approx(math.sqrt(1.5) * r.bump_height_m, rel=1e-12)
+    assert np.array_equal(o.bumps[:, :2], r.bumps[:, :2])
+
+
+def test_the_bumpy_road_refuses_bad_bumps_and_a_right_track_it_cannot_build():
+    from regen_suspension import tracks
+
+    for bad, msg in (({"bump_share": 1.0}, "bump_share = 1.0: must lie in \\(0, 1\\)"),
+                     ({"bumps_per_km": -2.0}, "bumps_per_km"),
+                     ({"bump_length_m": (3.0, 0.5)}, "bump_length_m = \\(3.0, 0.5\\)"),
+                     ({"bump_length_m": (0.5, 200.0)}, "longest bump")):
+        with pytest.raises(rs.ParameterError, match=msg):
+            _bumpy(**bad)
+    with pytest.raises(rs.ParameterError, match="coherence = 'identical'"):
+        tracks.TrackPair.random(_bumpy(), 1.5, "isotropic")

@@ -50,7 +50,7 @@ from scipy import optimize, stats
 from .dampers import conventional, regenerative
 from .metrics import road_metrics
 from .paths import runs_dir, write_atomic
-from .roads import BAND_EDGES_CPM, BandLevelRoad, RandomRoad, STAND_INS, data_dir, iso8608_class_of
+from .roads import BAND_EDGES_CPM, BUMPS, BandLevelRoad, BumpyRoad, RandomRoad, STAND_INS, data_dir, iso8608_class_of
 from .simulation import SimulationError, prepare_case, run_many
 
 #: (id, road, damper, speed km/h, metric, thesis value, quoted precision as +- half a unit of the last digit)
@@ -172,7 +172,7 @@ def _fit(theta0, free, seeds, verbose, max_nfev=MAX_NFEV):
     return th, sol, trace.count(1)
 
 
-def projected_gradient(jac, resid, theta, free=None) -> dict:
+def projected_gradient(jac, resid, theta, free=None, bounds=BOUNDS, names=PARAMS) -> dict:
     """First-order optimality of a bounded least-squares point.
 
     The gradient of half the squared misfit is g = J^T r. A component whose parameter sits on a
@@ -182,7 +182,7 @@ def projected_gradient(jac, resid, theta, free=None) -> dict:
     """
     jac, resid, theta = np.asarray(jac, float), np.asarray(resid, float), np.asarray(theta, float)
     idx = np.arange(theta.size) if free is None else np.flatnonzero(free)
-    lo, hi = np.array(BOUNDS[0])[idx], np.array(BOUNDS[1])[idx]
+    lo, hi = np.array(bounds[0])[idx], np.array(bounds[1])[idx]
     x = theta[idx]
     g = jac.T @ resid
     at_lo, at_hi = x <= lo + 1e-6, x >= hi - 1e-6
@@ -191,7 +191,7 @@ def projected_gradient(jac, resid, theta, free=None) -> dict:
     norm = np.linalg.norm(jac, axis=0) * max(np.linalg.norm(resid), 1e-300)
     cos = np.abs(gp) / np.where(norm > 0, norm, 1.0)
     return {"gradient": g.tolist(), "projected_gradient": gp.tolist(), "cosine": cos.tolist(),
-            "max_cosine": float(cos.max()), "active_bounds": [PARAMS[i] + (" lower" if at_lo[q] else " upper")
+            "max_cosine": float(cos.max()), "active_bounds": [names[i] + (" lower" if at_lo[q] else " upper")
                                                               for q, i in enumerate(idx) if at_lo[q] or at_hi[q]]}
 
 
@@ -468,6 +468,102 @@ def band_feasibility(seeds=ENSEMBLE_SEEDS, verbose: bool = False, max_nfev: int 
             "start_log_residuals": (np.log(_band_targets(np.zeros(nb), seeds, base)) - goal).tolist()}
 
 
+#: the bumpy road's fit: the two-slope stand-in's PSD shape (w, w2, n_b held at its optimum) with bumps
+#: (:class:`regen_suspension.roads.BumpyRoad`) at a fixed density; its level and the bumps' share are refitted.
+#: (Freeing w and n_b as well moved them by 0.2 and 10 % and the misfit from 0.06 to 0.053 in 25 steps without
+#: converging: the shape is not what the bumps change.)
+BUMPY_PARAMS = ("log_gd_n0", "bump_share")
+BUMPY_BOUNDS = ([BOUNDS[0][0], 0.02], [BOUNDS[1][0], 0.95])
+BUMPY_WHY = {"log_gd_n0": BOUNDS_WHY["log_gd_n0"],
+             "bump_share": "from 0.02 (a Gaussian road with a trace of bumps) to 0.95 (the bumps nearly all of the "
+                           "PSD where they come closest to it; the Gaussian part keeps at least 5 % of it)"}
+BUMPY_START_SHARES = (0.2, 0.6)  # two starts on either side of the share the free-shape run reached (0.31)
+BUMPY_MAX_NFEV = 30
+BUMPY_FILE = "city_road_bumpy.json"
+
+
+def bumpy_road_of(x, seed: int, road_factor: float = 1.0, per_km: float = BUMPS["per_km"],
+                  length_m: float = LENGTH_M) -> BumpyRoad:
+    """The bumpy road of parameter vector ``x`` (:data:`BUMPY_PARAMS`) at ``per_km`` bumps per km."""
+    ts = _two_slope_record()
+    return BumpyRoad(gd_n0_m3=math.exp(x[0]), waviness=ts["waviness"], waviness_high=ts["waviness_high"],
+                     break_cpm=ts["break_cpm"], bump_share=float(x[1]), bumps_per_km=float(per_km),
+                     road_factor=road_factor, length_m=length_m, seed=int(seed), n_min_cpm=BAND_CPM[0],
+                     n_max_cpm=BAND_CPM[1], label="calibration (bumpy)")
+
+
+def _two_slope_record() -> dict:
+    with open(data_dir() / STAND_INS["two_slope"][0]) as fh:
+        return json.load(fh)
+
+
+def bumpy_fit(per_km: float = BUMPS["per_km"], seeds=ENSEMBLE_SEEDS, verbose: bool = False,
+              max_nfev: int = BUMPY_MAX_NFEV) -> dict:
+    """Fit the bumpy road at ``per_km`` bumps per km to :data:`TARGETS`: a road of another distribution.
+
+    The two-slope stand-in's PSD shape plus discrete bumps and potholes. The bumps raise the RMS
+    generator power at the same PSD (a fourth-moment quantity), so the level is refitted with them,
+    together with the bumps' share. Least squares (:data:`METHOD`) from each of
+    :data:`BUMPY_START_SHARES` (the level started at the stand-in's) to convergence; the best end is
+    stored. Returns the record of ``data/city_road_bumpy.json``: the road, the residuals, every start's
+    end, status, message, evaluations, the Jacobian and the projected gradient.
+    """
+    ts = _two_slope_record()
+    goal = np.log([t[5] for t in TARGETS])
+    trace = []
+
+    def resid(x):
+        trace.append(1)
+        try:
+            r = np.log(ensemble_targets(lambda sd, f: bumpy_road_of(x, sd, f, per_km), seeds).mean(axis=0)) - goal
+        except SimulationError:
+            r = np.full(len(TARGETS), FAILED_RESIDUAL)
+        if verbose:
+            print("  " + " ".join(f"{p}={v:+.4f}" for p, v in zip(BUMPY_PARAMS, x)) + "  log-residuals "
+                  + " ".join(f"{q:+.2e}" for q in r), flush=True)
+        return r
+
+    ends = []
+    for share in BUMPY_START_SHARES:
+        x0 = np.array([math.log(ts["gd_n0_m3"]), share])
+        n0 = len(trace)
+        sol = optimize.least_squares(resid, x0, bounds=BUMPY_BOUNDS, method=METHOD, x_scale=1.0, diff_step=1e-3,
+                                     xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=max_nfev)
+        pg = projected_gradient(sol.jac, sol.fun, sol.x, bounds=BUMPY_BOUNDS, names=BUMPY_PARAMS)
+        ends.append((sol, pg, {"start": dict(zip(BUMPY_PARAMS, x0.tolist())), "end": dict(zip(BUMPY_PARAMS, sol.x.tolist())),
+                               "rms_log_misfit": float(np.sqrt(np.mean(sol.fun ** 2))), "status": int(sol.status),
+                               "message": str(sol.message), "nfev": int(sol.nfev), "evaluations": len(trace) - n0,
+                               "max_gradient_cosine": pg["max_cosine"], "converged": _converged(sol, pg)}))
+    sol, pg, _ = min(ends, key=lambda e: e[2]["rms_log_misfit"])
+    vals = ensemble_targets(lambda sd, f: bumpy_road_of(sol.x, sd, f, per_km), seeds)
+    m, lo, hi = interval95(vals)
+    road = bumpy_road_of(sol.x, seeds[0], 1.0, per_km)
+    return {
+        "description": "Bumpy city road: the two-slope stand-in's PSD shape with raised-cosine bumps and potholes "
+                       "(regen_suspension.roads.BumpyRoad), its level and the bumps' share fitted to the same four "
+                       "numbers; NOT measured data",
+        "gd_n0_m3": road.gd_n0_m3, "waviness": road.waviness, "waviness_high": road.waviness_high,
+        "break_cpm": road.break_cpm, "bump_share": road.bump_share, "bumps_per_km": road.bumps_per_km,
+        "bump_length_m": list(road.bump_length_m), "bump_height_m": road.bump_height_m,
+        "iso8608_class": iso8608_class_of(road.gd_n0_m3), "length_m": LENGTH_M, "n_min_cpm": BAND_CPM[0],
+        "n_max_cpm": BAND_CPM[1], "seed": int(seeds[0]), "ensemble_seeds": [int(s) for s in seeds],
+        "targets": [{"id": t[0], "thesis_value": t[5], "ensemble_mean": float(m[q]), "ci95_low": float(lo[q]),
+                     "ci95_high": float(hi[q]), "log_residual": float(sol.fun[q]), "per_seed": vals[:, q].tolist()}
+                    for q, t in enumerate(TARGETS)],
+        "rms_log_misfit": float(np.sqrt(np.mean(sol.fun ** 2))),
+        "optimizer": {"method": f"scipy least_squares ({METHOD}) from each start share, the level from the "
+                                "two-slope stand-in's", "params": list(BUMPY_PARAMS),
+                      "bounds": {p: [BUMPY_BOUNDS[0][q], BUMPY_BOUNDS[1][q]] for q, p in enumerate(BUMPY_PARAMS)},
+                      "bounds_why": BUMPY_WHY, "x": sol.x.tolist(), "status": int(sol.status),
+                      "message": str(sol.message), "success": bool(sol.success), "nfev": int(sol.nfev),
+                      "evaluations": len(trace), "log_residuals": sol.fun.tolist(), "jacobian": sol.jac.tolist(),
+                      "optimality": pg, "starts": [e[2] for e in ends],
+                      "converged": all(e[2]["converged"] for e in ends)},
+        "method": "as the two-slope stand-in's (python -m regen_suspension.calibration --bumpy)",
+        "derived_on": date.today().isoformat(),
+    }
+
+
 def single_slope_on_ensemble(seeds=ENSEMBLE_SEEDS) -> list:
     """The four targets on the single-slope stand-in, as ensemble means (for the before/after report)."""
     with open(data_dir() / STAND_INS["single_slope"][0]) as fh:
@@ -480,8 +576,20 @@ def single_slope_on_ensemble(seeds=ENSEMBLE_SEEDS) -> list:
 
 
 def main(argv=None) -> int:
-    """Re-derive ``data/city_road_standin.json``; a search that does not converge leaves it untouched (exit 1)."""
+    """Re-derive ``data/city_road_standin.json``; a search that does not converge leaves it untouched (exit 1).
+
+    ``--bumpy``: re-derive ``data/city_road_bumpy.json`` (:func:`bumpy_fit`) instead, on the same rule.
+    """
     args = sys.argv[1:] if argv is None else argv
+    if "--bumpy" in args:
+        rec = bumpy_fit(verbose=True)
+        ok = rec["optimizer"]["converged"]
+        path = data_dir() / BUMPY_FILE if ok else runs_dir() / "city_road_bumpy.unconverged.json"
+        write_atomic(path, json.dumps(rec, indent=2) + "\n")
+        print(f"{'wrote' if ok else 'not converged; wrote'} {path}: RMS log misfit {rec['rms_log_misfit']:.4f}, "
+              f"bump share {rec['bump_share']:.3f}, height {1e3 * rec['bump_height_m']:.1f} mm",
+              file=sys.stdout if ok else sys.stderr)
+        return 0 if ok else 1
     rec = fit(verbose=True, profile="--no-profile" not in args)
     if not rec["optimizer"]["converged"]:
         kept = runs_dir() / "city_road_standin.unconverged.json"

@@ -30,7 +30,7 @@ import csv
 import functools
 import json
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numba
@@ -176,6 +176,8 @@ class RandomRoad(Road):
     waviness_high: float | None = None
     #: the profile read ``shift_m`` behind: h(x - shift_m) (a rear wheel's track); m
     shift_m: float = 0.0
+    #: the profile is a Gaussian series of this power-law PSD and nothing else (a right track can be built)
+    POWER_LAW = True
 
     def __post_init__(self):
         check_positive("gd_n0_m3", self.gd_n0_m3, "PSD level Gd(n0), m^3")
@@ -409,6 +411,7 @@ class BandLevelRoad(RandomRoad):
     calibration with a shape unlike the two-slope stand-in's.
     """
 
+    POWER_LAW = False
     edges: tuple = BAND_EDGES_CPM
     levels: tuple = (1.0,) * (len(BAND_EDGES_CPM) - 1)
 
@@ -428,6 +431,166 @@ class BandLevelRoad(RandomRoad):
         return total
 
 
+#: the bumps of :class:`BumpyRoad` by default: density (per km), share of the PSD where the bumps come
+#: closest to it, and the range of bump lengths (m). Speed humps and cushions are 2-4 m long, patches and
+#: potholes 0.3-1.5 m; 0.5-3 m spans both. 5 per km, one every 200 m on average, is the geometric middle of
+#: the 2-10 per km notebook 04 sweeps (a city street's manhole covers, patches and potholes).
+BUMPS = {"per_km": 5.0, "share": 0.8, "length_m": (0.5, 3.0)}
+_BUMP_LENGTH_NODES = 256  # Gauss-Legendre nodes of the mean over bump lengths (|F|^2 oscillates ~30 times at 10 cpm)
+
+
+def bump_spectrum(n_cpm, length_m=BUMPS["length_m"]):
+    """One-sided PSD of raised-cosine bumps at density 1/m and height 1 m, m^3: ``2 E_L |F(n)|^2``.
+
+    A bump of length L and height h, ``h (1 - cos(2 pi x / L)) / 2`` on [0, L], has the Fourier transform
+    ``|F(n)| = (h L / 2) |sinc(nL) / (1 - (nL)^2)|`` (sinc(u) = sin(pi u) / (pi u); 1/2 at nL = 1). Bumps
+    at Poisson positions of density lambda with independent heights of mean 0 (bumps and potholes
+    alike) are shot noise, whose one-sided PSD is ``2 lambda E[h^2] E_L |F(n)/h|^2``. The mean over L,
+    uniform on ``length_m``, is taken by Gauss-Legendre quadrature.
+    """
+    lo, hi = (float(v) for v in length_m)
+    x, wq = np.polynomial.legendre.leggauss(_BUMP_LENGTH_NODES)
+    L = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
+    u = np.multiply.outer(np.asarray(n_cpm, float), L)
+    den = 1.0 - u * u
+    near = np.abs(den) < 1e-9
+    shape = np.where(near, 0.5, np.sinc(u) / np.where(near, 1.0, den))
+    return 2.0 * ((0.5 * L * shape) ** 2 @ (0.5 * wq))
+
+
+@dataclass(frozen=True)
+class BumpyRoad(RandomRoad):
+    """The random road with discrete bumps and potholes added, its PSD unchanged (the transient-rich road).
+
+    The profile is a Gaussian part plus raised-cosine bumps of length uniform on ``bump_length_m`` at
+    Poisson positions, ``bumps_per_km`` of them per km on average, each up or down with probability
+    1/2 and of one height ``bump_height_m``. The height is set so that the bumps' expected PSD
+    (:func:`bump_spectrum`) reaches ``bump_share`` of the road's PSD where it comes closest, and the
+    Gaussian part carries the rest, ``Gd(n) - bumps(n)``: the expected PSD of the whole profile is
+    the power-law PSD :meth:`psd` of the fields inherited from :class:`RandomRoad`, exactly. Only the
+    distribution changes: fewer, taller bumps at the same share make the profile and its rate more
+    transient (a larger kurtosis), with the same PSD.
+
+    ``psd`` and ``band_integral`` are the whole profile's expected PSD. The Gaussian part uses
+    :meth:`gaussian_band_integral`.
+    """
+
+    POWER_LAW = False
+    bumps_per_km: float = BUMPS["per_km"]
+    bump_share: float = BUMPS["share"]
+    bump_length_m: tuple = BUMPS["length_m"]
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_positive("bumps_per_km", self.bumps_per_km, "mean number of bumps per km, 1/km")
+        s = float(self.bump_share)
+        if not 0.0 < s < 1.0:
+            raise ParameterError(f"bump_share = {self.bump_share!r}: must lie in (0, 1), the share of the PSD the "
+                                 "bumps take where they come closest to it (the Gaussian part carries the rest)")
+        lengths = tuple(self.bump_length_m)
+        if len(lengths) != 2 or not 0.0 < lengths[0] <= lengths[1] or not math.isfinite(lengths[1]):
+            raise ParameterError(f"bump_length_m = {self.bump_length_m!r}: must be (shortest, longest) bump length "
+                                 "in m, 0 < shortest <= longest")
+        if lengths[1] * self.n_min_cpm > 1.0:
+            raise ParameterError(f"bump_length_m = {self.bump_length_m!r}: the longest bump must be shorter than the "
+                                 f"longest wavelength of the band, 1/n_min_cpm = {1 / self.n_min_cpm:g} m")
+
+    @classmethod
+    def of(cls, road: RandomRoad, **bumps) -> "BumpyRoad":
+        """``road`` (a power-law :class:`RandomRoad`) with bumps: the fields of ``road`` and the ``bumps`` given.
+
+        ``BumpyRoad.of(rs.city_road(), bumps_per_km=2)`` is the two-slope stand-in with a bump or pothole
+        every 500 m on average, its PSD unchanged.
+        """
+        if not isinstance(road, RandomRoad) or not road.POWER_LAW:
+            raise ParameterError(f"road = {road!r}: bumps are added to a power-law RandomRoad")
+        base = {f.name: getattr(road, f.name) for f in fields(RandomRoad)}
+        per_km = bumps.get("bumps_per_km", BUMPS["per_km"])
+        base["label"] = f"{road.label} + {per_km:g} bumps/km"
+        return cls(**{**base, **bumps})
+
+    @functools.cached_property
+    def _bump_grid(self):
+        """(n, cumulative integral of the bumps' PSD from n_min) on a fine log grid of the band, and the height."""
+        n = np.geomspace(self.n_min_cpm, self.n_max_cpm, 8001)
+        unit = bump_spectrum(n, self.bump_length_m)  # per (bump per m) and per m^2 of height^2
+        lam = self.bumps_per_km / 1000.0
+        h2 = self.bump_share / (lam * float(np.max(unit / super().psd(n))))
+        g = lam * h2 * unit
+        cum = np.concatenate(([0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(n))))
+        return n, g, cum, math.sqrt(h2)
+
+    @property
+    def bump_height_m(self) -> float:
+        """Height of every bump (and depth of every pothole), m."""
+        return self._bump_grid[3]
+
+    def bump_psd(self, n_cpm):
+        """Expected one-sided PSD of the bumps alone, m^3 (zero outside the band)."""
+        n = np.asarray(n_cpm, float)
+        lam = self.bumps_per_km / 1000.0
+        inside = (n >= self.n_min_cpm) & (n <= self.n_max_cpm)
+        return np.where(inside, lam * self.bump_height_m**2 * bump_spectrum(n, self.bump_length_m), 0.0)
+
+    def bump_psd_integral(self, lo_cpm, hi_cpm):
+        """Integral of the bumps' expected PSD from lo to hi (clipped to the band), m^2."""
+        n, _g, cum, _h = self._bump_grid
+        lo = np.clip(np.asarray(lo_cpm, float), self.n_min_cpm, self.n_max_cpm)
+        hi = np.clip(np.asarray(hi_cpm, float), self.n_min_cpm, self.n_max_cpm)
+        return np.interp(hi, n, cum) - np.interp(lo, n, cum)
+
+    def gaussian_band_integral(self, lo_cpm, hi_cpm):
+        """Integral of the Gaussian part's PSD ``Gd - bumps`` from lo to hi, m^2 (>= (1 - share) of Gd's)."""
+        total = self.band_integral(lo_cpm, hi_cpm)
+        return np.maximum(total - self.bump_psd_integral(lo_cpm, hi_cpm), (1.0 - self.bump_share) * total)
+
+    def _unshifted_coefficients(self):
+        dn = 1.0 / self.length_m
+        k = np.arange(int(math.floor(self.n_max_cpm * self.length_m + 0.5)) + 1)
+        n = k * dn
+        power = np.where(k > 0, self.gaussian_band_integral(n - 0.5 * dn, n + 0.5 * dn), 0.0)
+        rng = np.random.default_rng(self.seed)
+        return np.sqrt(2.0 * power) * np.exp(1j * rng.uniform(0.0, 2 * math.pi, size=k.size))
+
+    @functools.cached_property
+    def bumps(self) -> np.ndarray:
+        """The bumps, array (count, 3) of start x (m), length (m) and signed height (m, up; < 0: a pothole)."""
+        rng = np.random.default_rng([self.seed, 8608])
+        count = rng.poisson(self.bumps_per_km * self.length_m / 1000.0)
+        x = rng.uniform(0.0, self.length_m, count)
+        lo, hi = self.bump_length_m
+        out = np.column_stack([x, rng.uniform(lo, hi, count), self.bump_height_m * rng.choice((-1.0, 1.0), count)])
+        out.flags.writeable = False
+        return out
+
+    def _profile(self, n_points: int):
+        h, dh = (a.copy() for a in super()._profile(n_points))
+        dx = self.length_m / n_points
+        for x0, ln, ht in self.bumps + np.array([self.shift_m, 0.0, 0.0]):
+            j = np.arange(math.ceil(x0 / dx), math.floor((x0 + ln) / dx) + 1)  # the grid points on the bump
+            u = j * dx - x0
+            on = (u >= 0.0) & (u < ln)
+            j, ph = j[on] % n_points, 2 * math.pi * u[on] / ln  # the series is periodic in L; so are the bumps
+            h[j] += 0.5 * ht * (1.0 - np.cos(ph))
+            dh[j] += 0.5 * ht * (2 * math.pi / ln) * np.sin(ph)
+        h.flags.writeable = False
+        dh.flags.writeable = False
+        return h, dh
+
+    def elevation(self, x_m):
+        x = np.asarray(x_m, float)
+        out = super().elevation(x)
+        for x0, ln, ht in self.bumps + np.array([self.shift_m, 0.0, 0.0]):
+            u = (x - x0) % self.length_m
+            out = out + np.where(u < ln, 0.5 * ht * (1.0 - np.cos(2 * math.pi * u / ln)), 0.0)
+        return out
+
+    def describe(self):
+        return {**super().describe(), "bumps_per_km": self.bumps_per_km, "bump_share": self.bump_share,
+                "bump_length_lo_m": self.bump_length_m[0], "bump_length_hi_m": self.bump_length_m[1],
+                "bump_height_m": self.bump_height_m}
+
+
 
 
 #: the city-road stand-ins by name: data file and the label of their roads
@@ -435,6 +598,7 @@ STAND_INS = {
     "two_slope": ("city_road_standin.json", "two-slope stand-in"),
     "single_slope": ("city_road_standin_single_slope.json", "single-slope stand-in"),
     "band_level": ("city_road_standin.json", "band-level road"),  # its band_feasibility record
+    "bumpy": ("city_road_bumpy.json", "bumpy road"),  # the two-slope family with bumps, refitted with them
 }
 DEFAULT_STAND_IN = "two_slope"
 CITY_FILE = STAND_INS[DEFAULT_STAND_IN][0]
@@ -476,7 +640,9 @@ def city_road(road_factor: float = 1.0, length_m: float | None = None, seed: int
     ``stand_in="single_slope"``: the earlier fit, one slope, to the two
     accelerations on seed 2008 alone. ``stand_in="band_level"``: the single-slope PSD with a free level
     in each of nine bands, fitted to the same four ensemble means (the calibration's feasibility
-    check): a road of another shape that meets them too. See :mod:`regen_suspension.calibration`.
+    check): a road of another shape that meets them too. ``stand_in="bumpy"``: the two-slope family
+    with discrete bumps and potholes (:class:`BumpyRoad`, 5 per km), refitted to the four numbers with
+    them: a road of another distribution. See :mod:`regen_suspension.calibration`.
     """
     fit = city_road_fit(stand_in)
     if stand_in == "band_level":
@@ -489,6 +655,9 @@ def city_road(road_factor: float = 1.0, length_m: float | None = None, seed: int
                       seed=fit["seed"] if seed is None else seed, n_min_cpm=fit["n_min_cpm"],
                       n_max_cpm=fit["n_max_cpm"], label=f"city ({STAND_INS[stand_in][1]})", stand_in=True,
                       break_cpm=fit.get("break_cpm"), waviness_high=fit.get("waviness_high"))
+    if stand_in == "bumpy":
+        base = BumpyRoad.of(base, bump_share=fit["bump_share"], bumps_per_km=fit["bumps_per_km"],
+                            bump_length_m=tuple(fit["bump_length_m"]), label=base.label)
     return base.scaled(road_factor)
 
 

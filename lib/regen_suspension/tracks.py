@@ -239,7 +239,7 @@ class TrackPair:
         if not isinstance(road, RandomRoad):
             raise ParameterError(f"road = {road!r}: a coherence model needs a random road (RandomRoad)")
         check_coherence(coherence)
-        if coherence != "identical" and type(road).psd is not RandomRoad.psd:
+        if coherence != "identical" and not road.POWER_LAW:
             raise ParameterError(f"road = {road.label!r} ({type(road).__name__}): a right track is built for a power-law "
                                  "PSD (RandomRoad, one or two slopes); this road takes coherence = 'identical'")
         right = road if coherence == "identical" else RightTrack.beside(road, track_m, coherence)
