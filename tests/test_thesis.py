@@ -59,15 +59,19 @@ def test_verdict_follows_the_rule(table):
 
 
 def test_road_shape_ranges_span_the_roads_that_meet_the_calibration(table, studies):
-    roads = table["kind"] == "road"
+    roads = table["kind"].isin(thesis.SHAPE_KINDS)
     assert table.loc[~roads, "shape_low"].isna().all()
     assert table.loc[roads, "shape_low"].notna().all() and (table.loc[roads, "shape_roads"] != "").all()
     # each road's own value lies in its row's range, and the other road is the band-level one of the calibration
     has = roads & table["workbook_value"].notna()
     assert ((table.loc[has, "shape_low"] <= table.loc[has, "workbook_value"])
             & (table.loc[has, "workbook_value"] <= table.loc[has, "shape_high"])).all()
-    (band,) = studies.shape_studies
+    band, bumpy = studies.shape_studies
     assert band.stand_in == "band_level" and band.seeds == studies.seeds
+    assert bumpy.stand_in == "bumpy" and bumpy.seeds == studies.seeds
+    # the bumpy road meets the four numbers at least as well as the two-slope stand-in (its own test below)
+    assert (rs.roads.city_road_fit("bumpy")["rms_log_misfit"]
+            <= rs.roads.city_road_fit("two_slope")["optimizer"]["rms_log_misfit"])
     fit = rs.roads.city_road_fit("two_slope")["band_feasibility"]
     # the band-level road meets the four numbers, so it is a road the calibration allows. Its fit is a feasibility
     # search that stopped at its evaluation limit (its stored message says so), not an optimum: what it must show
@@ -143,6 +147,29 @@ def test_stored_calibration_is_a_converged_optimum():
                             calibration.BOUNDS[1][calibration.PARAMS.index(p)]] and p in opt["bounds_why"]
 
 
+def test_the_bumpy_road_is_a_converged_fit_from_every_start_and_its_road_reproduces_it():
+    stored = rs.roads.city_road_fit("bumpy")
+    opt = stored["optimizer"]
+    assert opt["success"] and opt["status"] in (1, 2, 3, 4) and opt["converged"], opt["message"]
+    x = [np.log(stored["gd_n0_m3"]), stored["bump_share"]]
+    assert np.allclose(opt["x"], x, rtol=1e-12)
+    pg = calibration.projected_gradient(opt["jacobian"], opt["log_residuals"], x, bounds=calibration.BUMPY_BOUNDS,
+                                        names=calibration.BUMPY_PARAMS)
+    # first-order optimality from the stored Jacobian; no bound holds the point (both parameters interior)
+    assert pg["max_cosine"] < calibration.GRADIENT_COSINE_TOL and pg["active_bounds"] == []
+    # every start converged, to the same misfit: 1e-4 of RMS log misfit is 0.01 % of the targets, far above the
+    # optimiser's tolerance (ftol 1e-8 of the cost) and far below the 0.3 % the targets are quoted to
+    starts = opt["starts"]
+    assert len(starts) >= 2 and all(r["converged"] for r in starts)
+    assert max(r["rms_log_misfit"] for r in starts) - min(r["rms_log_misfit"] for r in starts) < 1e-4
+    # the road city_road(stand_in="bumpy") builds gives the stored per-seed targets back (one seed, four cases)
+    sd = stored["ensemble_seeds"][0]
+    road = rs.city_road(seed=sd, stand_in="bumpy")
+    assert road.bump_share == stored["bump_share"] and road.bump_height_m == pytest.approx(stored["bump_height_m"], rel=1e-12)
+    fresh = calibration.ensemble_targets(lambda s, f: rs.city_road(seed=s, stand_in="bumpy").with_(road_factor=f), [sd])
+    assert np.allclose(fresh[0], [t["per_seed"][0] for t in stored["targets"]], rtol=1e-9)
+
+
 def test_an_unconverged_search_leaves_the_stored_fit(monkeypatch, capsys):
     path = data_dir() / "city_road_standin.json"
     before = path.read_bytes()
@@ -200,8 +227,11 @@ def test_format_table_prints_every_row(table):
     assert "pog_offroad_40" in txt and "%" in txt
     # each row shows its verdict, and the last line counts the rows that agree
     for line, (_, r) in zip(lines[1:-1], table.iterrows()):
-        assert ("agrees" in line) == bool(r.agrees) and ("differs" in line) != bool(r.agrees)
-    assert lines[-1].startswith(f"{int(table['agrees'].sum())} of {len(table)} rows agree")
+        within = r.verdict.startswith("within the road-shape range")
+        assert ("agrees" in line) == bool(r.agrees) and ("within" in line) == within
+        assert ("differs" in line) == (not r.agrees and not within)
+    within = int(table["verdict"].str.startswith("within").sum())
+    assert lines[-1].startswith(f"{int(table['agrees'].sum())} of {len(table)} rows agree; {within} more within")
 
 
 def test_thesis_policy_charges_more_and_tracks_worse(studies):

@@ -78,10 +78,12 @@ class Studies:
         self.offroad = offroad_road(length_m=road_length_m, stand_in=stand_in)
         f = np.round(np.arange(0.5, 15.0001, 0.1), 6) if sine_freqs_hz is None else np.asarray(sine_freqs_hz, float)
         self.sine_freqs = f
-        self.sine_conv = sine_sweep(f, 0.01, D.conventional())
-        self.sine_disc_voltage = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "voltage_switched"))
-        self.sine_disc_feasible = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "feasible"))
-        self.sine_disc_printed = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "as_printed"))
+        # the sine input has no road: the stand-ins' studies share these sweeps through the sweep cache
+        self.sine_conv = sine_sweep(f, 0.01, D.conventional(), cache=True)
+        self.sine_disc_voltage = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "voltage_switched"),
+                                            cache=True)
+        self.sine_disc_feasible = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "feasible"), cache=True)
+        self.sine_disc_printed = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "as_printed"), cache=True)
         per, psd, car = {}, {}, {}
         for sd in self.seeds:
             c, o = self.city.with_(seed=sd), self.offroad.with_(seed=sd)
@@ -216,10 +218,11 @@ def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
     return cached_pickle(cache_dir() / f"studies-{check_stand_in(stand_in)}-{source_key()}.pkl", compute)
 
 
-#: roads besides the default stand-in that meet the four calibration numbers (the band-level road: 0.23 %); the
-#: out-of-sample road rows are computed on them too, and their spread is the row's road-shape range
-SHAPE_ROADS = ("band_level",)
-SHAPE_DAMPERS = DAMPERS[1:]  # the out-of-sample road rows compare the regenerative dampers only
+#: roads besides the default stand-in that meet the four calibration numbers: the band-level road (another PSD
+#: shape, 0.23 %) and the bumpy road (another distribution: the two-slope family with bumps and potholes, refitted);
+#: the road rows are computed on them too, and their spread is the row's road-shape range
+SHAPE_ROADS = ("band_level", "bumpy")
+SHAPE_DAMPERS = DAMPERS  # the conventional damper too: the calibration rows and the lower accelerations are its
 
 POLICY_VARIANTS = ("voltage_switched", "as_printed")  # compared with the default "feasible"
 
@@ -503,23 +506,43 @@ def comparison_table(st: Studies | None = None) -> pd.DataFrame:
     return st._comparison.copy()
 
 
+#: the kinds of row that have a road-shape range: the road rows, and the calibration rows (each road of the range
+#: meets them, to its own residual; the range says how closely the roads the calibration allows come)
+SHAPE_KINDS = ("road", "calibration")
+
+
+def road_values(st: Studies) -> pd.Series:
+    """The road and calibration statistics of ``st`` that its runs allow, as ensemble means (one per id).
+
+    What ``workbook_value`` is on the default road, on any road: the road-shape ranges are the spread of
+    this over the roads that meet the calibration (``studies().shape_studies``).
+    """
+    n = len(st.seeds)
+    mean = _Weighted(st, np.full(n, 1.0 / n))
+    out = {}
+    for k, (fn, _how, _lin) in _road_stats(st).items():
+        try:
+            out[k] = float(fn(mean))
+        except KeyError:  # a run this study left out (a trimmed damper list, no car run)
+            continue
+    return pd.Series(out, name=st.road_label)
+
+
 def _shape_range(df: pd.DataFrame, st: Studies, shape) -> tuple[list, list]:
-    """(low, high) of each out-of-sample road row over this study's road and the ``shape`` studies' roads.
+    """(low, high) of each road and calibration row over this study's road and the ``shape`` studies' roads.
 
     Each road's value is its ensemble mean (as ``workbook_value``); rows of other kinds, and every row
     when there is no other road, get NaN.
     """
     others = []
     for o in shape:
-        n = len(o.seeds)
-        mean = _Weighted(o, np.full(n, 1.0 / n))
-        others.append({k: fn(mean) for k, (fn, _how, _lin) in _road_stats(o).items()
-                       if k in df.index and df.at[k, "kind"] == "road"})
+        vals = road_values(o)
+        others.append({k: v for k, v in vals.items() if k in df.index and df.at[k, "kind"] in SHAPE_KINDS})
     lows, highs = [], []
     for i in df.index:
         vals = [df.at[i, "workbook_value"]] + [o[i] for o in others if i in o]
         vals = [float(v) for v in vals if pd.notna(v)]
-        if not others or df.at[i, "kind"] != "road" or not vals:
+        if not others or df.at[i, "kind"] not in SHAPE_KINDS or not vals:
             lows.append(math.nan)
             highs.append(math.nan)
         else:
@@ -532,8 +555,9 @@ AGREE_REL = 0.10  # a row agrees when the workbook is within 10 % of the thesis 
 
 #: what each row that differs is known to differ by: a cause a notebook cell tests, or what is not established
 CAUSES = {
-    "em_vs_conv_gap": "the feasible controller reproduces the conventional damper exactly (03), and the as-printed "
-                      "reading does not give the thesis's 1-2 % (03, tested): cause not established",
+    "em_vs_conv_gap": "the feasible controller reproduces the conventional damper exactly (03); neither the as-printed "
+                      "reading nor the coil's inductance gives the thesis's 1-2 % near wheel hop only (03, tested): "
+                      "cause not established",
     "em_vs_conv_gap_all": "the voltage-switched circuit's infeasible band at the body mode, a physical limit of that "
                           "circuit (03, tested)",
     "rc_ohm": "Table 2.4 is not self-consistent: the stated length, area and resistivity give this Rc (erratum E10)",
@@ -545,11 +569,13 @@ CAUSES = {
 }
 for _k in ("sym_city", "asym_city", "asym_offroad", "sym_offroad"):
     CAUSES[f"eff_peak_{_k}"] = ("with this circuit and a Gaussian Zdot an interior peak has the bound's value, "
-                                "several times the thesis's (04, tested); what gave the thesis its level: cause "
-                                "not established")
-    CAUSES[f"eff_peak_{_k}_kmh"] = ("the efficiency falls with speed on every road here, as the Gaussian bound "
-                                    "predicts (04, tested); what gave the thesis an interior peak: cause not "
-                                    "established")
+                                "several times the thesis's (04, tested); bumps and potholes at the same PSD lower "
+                                "it by up to 45 %, not to the thesis's (04, tested); what gave the thesis its level: "
+                                "cause not established")
+    CAUSES[f"eff_peak_{_k}_kmh"] = ("the efficiency falls with speed on every road here, Gaussian or bumpy, as the "
+                                    "Gaussian bound predicts (04, tested); only single realisations with few bumps "
+                                    "peak inside the range (04, tested); what gave the thesis an interior peak: cause "
+                                    "not established")
 
 
 def _verdict(r) -> tuple[bool, str]:
@@ -609,6 +635,6 @@ def format_table(tab: pd.DataFrame) -> str:
         lines.append(f"{i:34s} {r.kind:11s} {str(r.unit):6s} {th:>10s} {fmt(r.workbook_value):>10s} {rd:>9s}  "
                      f"{verdict:8s} {r.condition}")
     within = int(tab["verdict"].str.startswith("within the road-shape range").sum())
-    lines.append(f"{int(tab['agrees'].sum())} of {len(tab)} rows agree, {within} more lie within their road-shape range "
+    lines.append(f"{int(tab['agrees'].sum())} of {len(tab)} rows agree; {within} more within their road-shape range "
                  "(the verdict column of thesis_comparison.csv gives each row's reason)")
     return "\n".join(lines)
