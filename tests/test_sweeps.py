@@ -145,6 +145,14 @@ def test_cached_sine_sweep_is_the_sweep_and_long_arrays_key_in_full(tmp_path, mo
     b[2500] += 1e-12
     assert sweeps.input_key((a,)) != sweeps.input_key((b,))
     assert sweeps.input_key((a,)) == sweeps.input_key((a.copy(),))
+    # a measured profile is keyed by its values, not by its label alone (its arrays are left out of the dataclass repr)
+    from regen_suspension.roads import MeasuredRoad
+
+    x = np.linspace(0.0, 100.0, 2001)
+    one = MeasuredRoad(x, 1e-3 * np.sin(x), label="street")
+    edited = MeasuredRoad(x, 1e-3 * np.sin(x) + np.where(x == 50.0, 1e-9, 0.0), label="street")
+    assert sweeps.input_key((one,)) != sweeps.input_key((edited,))
+    assert sweeps.input_key((one,)) == sweeps.input_key((MeasuredRoad(x.copy(), 1e-3 * np.sin(x), label="street"),))
 
 
 def test_a_second_process_waits_for_a_cached_result_instead_of_computing_it(tmp_path, monkeypatch):

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field, fields, replace
@@ -700,6 +701,13 @@ class MeasuredRoad(Road):
             raise ProfileError(f"{self.label}: elevation_m has an RMS slope of {rms_slope:.3g} m/m, above the "
                                f"{self.MAX_RMS_SLOPE:g} no road has (ISO 8608 class H: about 0.25): "
                                "is the elevation in millimetres? Name the column elevation_mm")
+
+    def __repr__(self):
+        # the profile's values, not only its label: sweep caches are keyed by repr (sweeps.input_key), and two
+        # profiles read under one label must not share a key
+        x, h = np.ascontiguousarray(self.distance_m, float), np.ascontiguousarray(self.elevation_m, float)
+        digest = hashlib.sha256(x.tobytes() + b"|" + h.tobytes()).hexdigest()[:16]
+        return f"MeasuredRoad(label={self.label!r}, points={x.size}, sha256={digest})"
 
     @property
     def name(self):

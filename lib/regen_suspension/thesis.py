@@ -23,7 +23,7 @@ from .metrics import road_psds, steady_window
 from .parameters import (ParameterError, generator_report, natural_frequencies_hz, thesis_circuit, thesis_generator,
                          thesis_vehicle)
 from .paths import cache_dir, cached_pickle, source_key
-from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, data_dir, ensemble_seeds,
+from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, city_road_fit, data_dir, ensemble_seeds,
                     offroad_road)
 from .simulation import simulate
 from .sweeps import curve, sine_sweep, speed_sweep
@@ -78,16 +78,19 @@ class Studies:
         self.offroad = offroad_road(length_m=road_length_m, stand_in=stand_in)
         f = np.round(np.arange(0.5, 15.0001, 0.1), 6) if sine_freqs_hz is None else np.asarray(sine_freqs_hz, float)
         self.sine_freqs = f
-        # the sine input has no road: the stand-ins' studies share these sweeps through the sweep cache
-        self.sine_conv = sine_sweep(f, 0.01, D.conventional(), cache=True)
+        # the sine input has no road: the stand-ins' studies, and notebook 03's sweeps at the thesis's B, share these
+        # through the sweep cache (the same inputs, the generator named as 03 names it)
+        g = thesis_generator()
+        self.sine_conv = sine_sweep(f, 0.01, D.conventional(), generator=g, cache=True)
         self.sine_disc_voltage = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "voltage_switched"),
-                                            cache=True)
-        self.sine_disc_feasible = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "feasible"), cache=True)
-        self.sine_disc_printed = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "as_printed"), cache=True)
+                                            generator=g, cache=True)
+        self.sine_disc_feasible = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric"), generator=g, cache=True)
+        self.sine_disc_printed = sine_sweep(f, 0.01, D.regenerative("discontinuous_asymmetric", "as_printed"),
+                                            generator=g, cache=True)
         per, psd, car = {}, {}, {}
         for sd in self.seeds:
             c, o = self.city.with_(seed=sd), self.offroad.with_(seed=sd)
-            per[sd] = speed_sweep(self.speeds, [c, o], list(dampers))
+            per[sd] = speed_sweep(self.speeds, [c, o], list(dampers), generator=g, cache=True)  # 03's sweep on 2008
             psd[sd] = pd.concat({n: road_psds(simulate(c, D.damper(n), 50.0))
                                  for n in ("discontinuous_asymmetric", "continuous_symmetric")}, axis=1)
             if with_car:
@@ -222,7 +225,9 @@ def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
 #: shape, 0.23 %) and the bumpy road (another distribution: the two-slope family with bumps and potholes, refitted);
 #: the road rows are computed on them too, and their spread is the row's road-shape range
 SHAPE_ROADS = ("band_level", "bumpy")
-SHAPE_DAMPERS = DAMPERS  # the conventional damper too: the calibration rows and the lower accelerations are its
+#: the shape roads run the regenerative dampers only: their calibration rows (two of them the conventional damper's)
+#: are the ensemble means their own fits stored, from the same runs (:func:`calibration_values`)
+SHAPE_DAMPERS = DAMPERS[1:]
 
 POLICY_VARIANTS = ("voltage_switched", "as_printed")  # compared with the default "feasible"
 
@@ -511,11 +516,26 @@ def comparison_table(st: Studies | None = None) -> pd.DataFrame:
 SHAPE_KINDS = ("road", "calibration")
 
 
+def calibration_values(stand_in: str) -> dict:
+    """The four calibration numbers on a stand-in, as its fit stored them: {id: ensemble mean}.
+
+    The same runs as a :class:`Studies` of that road would make (the calibration rows of the default
+    road equal them to round-off, tested); the band-level road stores its log-residuals.
+    """
+    fit = city_road_fit(check_stand_in(stand_in))
+    if stand_in == "band_level":
+        ids = [t["id"] for t in city_road_fit(DEFAULT_STAND_IN)["targets"]]
+        goal = [t["thesis_value"] for t in city_road_fit(DEFAULT_STAND_IN)["targets"]]
+        return {i: g * math.exp(r) for i, g, r in zip(ids, goal, fit["band_feasibility"]["log_residuals"])}
+    return {t["id"]: t["ensemble_mean"] for t in fit.get("targets", [])}  # the single-slope fit stores none
+
+
 def road_values(st: Studies) -> pd.Series:
     """The road and calibration statistics of ``st`` that its runs allow, as ensemble means (one per id).
 
     What ``workbook_value`` is on the default road, on any road: the road-shape ranges are the spread of
-    this over the roads that meet the calibration (``studies().shape_studies``).
+    this over the roads that meet the calibration (``studies().shape_studies``). A calibration number
+    its runs leave out (a trimmed damper list) is the one its fit stored (:func:`calibration_values`).
     """
     n = len(st.seeds)
     mean = _Weighted(st, np.full(n, 1.0 / n))
@@ -523,8 +543,10 @@ def road_values(st: Studies) -> pd.Series:
     for k, (fn, _how, _lin) in _road_stats(st).items():
         try:
             out[k] = float(fn(mean))
-        except KeyError:  # a run this study left out (a trimmed damper list, no car run)
-            continue
+        except (KeyError, ParameterError):  # a run this study left out: a trimmed damper list (curve() names
+            continue                         # what the sweep has), no car run (an empty series)
+    for k, v in calibration_values(st.stand_in).items():
+        out.setdefault(k, float(v))
     return pd.Series(out, name=st.road_label)
 
 
