@@ -459,6 +459,19 @@ def bump_spectrum(n_cpm, length_m=BUMPS["length_m"]):
     return 2.0 * ((0.5 * L * shape) ** 2 @ (0.5 * wq))
 
 
+@functools.lru_cache(maxsize=16)
+def _bump_grid(psd_road: RandomRoad, per_km: float, share: float, lengths: tuple):
+    n = np.geomspace(psd_road.n_min_cpm, psd_road.n_max_cpm, 8001)
+    unit = bump_spectrum(n, lengths)  # per (bump per m) and per m^2 of height^2
+    lam = per_km / 1000.0
+    h2 = share / (lam * float(np.max(unit / psd_road.psd(n))))
+    g = lam * h2 * unit
+    cum = np.concatenate(([0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(n))))
+    for a in (n, g, cum):
+        a.flags.writeable = False
+    return n, g, cum, math.sqrt(h2)
+
+
 @dataclass(frozen=True)
 class BumpyRoad(RandomRoad):
     """The random road with discrete bumps and potholes added, its PSD unchanged (the transient-rich road).
@@ -512,14 +525,12 @@ class BumpyRoad(RandomRoad):
 
     @functools.cached_property
     def _bump_grid(self):
-        """(n, cumulative integral of the bumps' PSD from n_min) on a fine log grid of the band, and the height."""
-        n = np.geomspace(self.n_min_cpm, self.n_max_cpm, 8001)
-        unit = bump_spectrum(n, self.bump_length_m)  # per (bump per m) and per m^2 of height^2
-        lam = self.bumps_per_km / 1000.0
-        h2 = self.bump_share / (lam * float(np.max(unit / super().psd(n))))
-        g = lam * h2 * unit
-        cum = np.concatenate(([0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(n))))
-        return n, g, cum, math.sqrt(h2)
+        """(n, the bumps' PSD, its cumulative integral from n_min) on a fine log grid of the band, and the height.
+
+        The same for every seed and shift: shared by the roads of an ensemble (:func:`_bump_grid`).
+        """
+        return _bump_grid(RandomRoad(**{f.name: getattr(self, f.name) for f in fields(RandomRoad)}).with_(
+            seed=0, label="", shift_m=0.0, stand_in=False), self.bumps_per_km, self.bump_share, tuple(self.bump_length_m))
 
     @property
     def bump_height_m(self) -> float:
