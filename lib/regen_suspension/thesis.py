@@ -589,6 +589,10 @@ CAUSES = {
     "pog_offroad_40": "a calibration target: the two-slope family's converged optimum misses it (02)",
     "pog_city_70": "a calibration target: the two-slope family's converged optimum misses it (02)",
 }
+for _k in ("lit_damper_power_high_w", "lit_car_power_poor_road_w", "lit_common_damper_power_w"):
+    CAUSES[_k] = ("the thesis's roads are rougher than the literature's: this car on the same road scaled down in PSD "
+                  "(ISO 8608 class B-C) gives the literature's value (05, tested); which roads and cars the literature "
+                  "measured: not established")
 for _k in ("sym_city", "asym_city", "asym_offroad", "sym_offroad"):
     CAUSES[f"eff_peak_{_k}"] = ("with this circuit and a Gaussian Zdot an interior peak has the bound's value, "
                                 "several times the thesis's (04, tested); bumps and potholes at the same PSD lower "
