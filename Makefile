@@ -7,13 +7,11 @@ OUT    ?= runs
 
 .PHONY: run test test-fast bench lab strip venv clean sweep
 
-# --no-compile: the packages' bytecode is written as each module is first imported, not all of it up front
-# (27 s of the 44 s the packages took to install here; Python caches what it compiles in the venv's __pycache__)
 $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet --no-compile -r environment/requirements.txt -r environment/requirements-dev.txt
-	$(BIN)/python -m pip install --quiet --no-compile --no-deps -e lib
+	$(BIN)/python -m pip install --quiet -r environment/requirements.txt -r environment/requirements-dev.txt
+	$(BIN)/python -m pip install --quiet --no-deps -e lib
 	touch $(STAMP)
 
 venv: $(STAMP)
