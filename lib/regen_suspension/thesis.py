@@ -23,8 +23,8 @@ from .metrics import road_psds, steady_window
 from .parameters import (ParameterError, generator_report, natural_frequencies_hz, thesis_circuit, thesis_generator,
                          thesis_vehicle)
 from .paths import cache_dir, cached_pickle, source_key
-from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, city_road_fit, data_dir, ensemble_seeds,
-                    offroad_road)
+from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, city_road_fit, data_dir,
+                    ensemble_seeds, offroad_road)
 from .simulation import simulate
 from .sweeps import curve, sine_sweep, speed_sweep
 
