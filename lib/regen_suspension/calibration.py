@@ -50,7 +50,8 @@ from scipy import optimize, stats
 from .dampers import conventional, regenerative
 from .metrics import road_metrics
 from .paths import runs_dir, write_atomic
-from .roads import BAND_EDGES_CPM, BUMPS, BandLevelRoad, BumpyRoad, RandomRoad, STAND_INS, data_dir, iso8608_class_of
+from .roads import (BAND_EDGES_CPM, BUMPS, BandLevelRoad, BumpyRoad, RandomRoad, STAND_INS, city_road_fit, data_dir,
+                    iso8608_class_of)
 from .simulation import SimulationError, prepare_case, run_many
 
 #: (id, road, damper, speed km/h, metric, thesis value, quoted precision as +- half a unit of the last digit)
@@ -485,16 +486,11 @@ BUMPY_FILE = "city_road_bumpy.json"
 def bumpy_road_of(x, seed: int, road_factor: float = 1.0, per_km: float = BUMPS["per_km"],
                   length_m: float = LENGTH_M) -> BumpyRoad:
     """The bumpy road of parameter vector ``x`` (:data:`BUMPY_PARAMS`) at ``per_km`` bumps per km."""
-    ts = _two_slope_record()
+    ts = city_road_fit("two_slope")
     return BumpyRoad(gd_n0_m3=math.exp(x[0]), waviness=ts["waviness"], waviness_high=ts["waviness_high"],
                      break_cpm=ts["break_cpm"], bump_share=float(x[1]), bumps_per_km=float(per_km),
                      road_factor=road_factor, length_m=length_m, seed=int(seed), n_min_cpm=BAND_CPM[0],
                      n_max_cpm=BAND_CPM[1], label="calibration (bumpy)")
-
-
-def _two_slope_record() -> dict:
-    with open(data_dir() / STAND_INS["two_slope"][0]) as fh:
-        return json.load(fh)
 
 
 def bumpy_fit(per_km: float = BUMPS["per_km"], seeds=ENSEMBLE_SEEDS, verbose: bool = False,
@@ -508,7 +504,7 @@ def bumpy_fit(per_km: float = BUMPS["per_km"], seeds=ENSEMBLE_SEEDS, verbose: bo
     stored. Returns the record of ``data/city_road_bumpy.json``: the road, the residuals, every start's
     end, status, message, evaluations, the Jacobian and the projected gradient.
     """
-    ts = _two_slope_record()
+    ts = city_road_fit("two_slope")
     goal = np.log([t[5] for t in TARGETS])
     trace = []
 

@@ -262,12 +262,16 @@ class RandomRoad(Road):
         n = np.arange(c.size) / self.length_m
         return c * np.exp(-2j * math.pi * n * self.shift_m)
 
+    def _series_band_integral(self, lo_cpm, hi_cpm):
+        """The PSD the Fourier series carries, integrated: all of it here (a bumpy road keeps part for its bumps)."""
+        return self.band_integral(lo_cpm, hi_cpm)
+
     def _unshifted_coefficients(self):
         dn = 1.0 / self.length_m
         k_max = int(math.floor(self.n_max_cpm * self.length_m + 0.5))
         k = np.arange(k_max + 1)
         n = k * dn
-        power = np.where(k > 0, self.band_integral(n - 0.5 * dn, n + 0.5 * dn), 0.0)
+        power = np.where(k > 0, self._series_band_integral(n - 0.5 * dn, n + 0.5 * dn), 0.0)
         amp = np.sqrt(2.0 * power)
         rng = np.random.default_rng(self.seed)
         phase = rng.uniform(0.0, 2 * math.pi, size=k.size)
@@ -556,13 +560,8 @@ class BumpyRoad(RandomRoad):
         total = self.band_integral(lo_cpm, hi_cpm)
         return np.maximum(total - self.bump_psd_integral(lo_cpm, hi_cpm), (1.0 - self.bump_share) * total)
 
-    def _unshifted_coefficients(self):
-        dn = 1.0 / self.length_m
-        k = np.arange(int(math.floor(self.n_max_cpm * self.length_m + 0.5)) + 1)
-        n = k * dn
-        power = np.where(k > 0, self.gaussian_band_integral(n - 0.5 * dn, n + 0.5 * dn), 0.0)
-        rng = np.random.default_rng(self.seed)
-        return np.sqrt(2.0 * power) * np.exp(1j * rng.uniform(0.0, 2 * math.pi, size=k.size))
+    def _series_band_integral(self, lo_cpm, hi_cpm):
+        return self.gaussian_band_integral(lo_cpm, hi_cpm)
 
     @functools.cached_property
     def bumps(self) -> np.ndarray:
