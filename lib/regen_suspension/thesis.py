@@ -342,9 +342,16 @@ class _Weighted:
         return float(self.series(road, damper, column)[list(self.speeds).index(float(speed))])
 
     def psd(self, damper, column) -> pd.Series:
-        sds = self.st.seeds
-        vals = sum(wk * self.st.psd_by_seed[sd][(damper, column)] for wk, sd in zip(self.w, sds))
-        return vals
+        """The weighted mean over seeds of one PSD column (the seeds' PSDs stacked once per study)."""
+        key = (damper, column)
+        cache = self.st.__dict__.setdefault("_psd_matrices", {})
+        if key not in cache:
+            cols = [self.st.psd_by_seed[sd][key] for sd in self.st.seeds]
+            if not all(c.index.equals(cols[0].index) for c in cols):
+                raise ValueError(f"PSD {key}: the seeds' frequency grids differ; the roads must share one length")
+            cache[key] = (cols[0].index, np.array([c.to_numpy() for c in cols]))
+        index, m = cache[key]
+        return pd.Series(self.w @ m, index=index, name=key)
 
     def car(self) -> float:
         return float(self.w @ self.st.car_poor_road.loc[list(self.st.seeds)].to_numpy())
