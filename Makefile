@@ -9,8 +9,9 @@ OUT    ?= runs
 
 $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-compile -r environment/requirements.txt -r environment/requirements-dev.txt
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps -e lib
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r environment/requirements.txt -r environment/requirements-dev.txt
+	$(BIN)/python -m pip install --quiet --no-deps -e lib
 	touch $(STAMP)
 
 venv: $(STAMP)

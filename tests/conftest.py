@@ -129,22 +129,6 @@ def chapter_outputs(names) -> Path | None:
     return CHAPTER_RUNS if set(names) <= _DONE else None
 
 
-def pytest_sessionstart(session):
-    """Under ``pytest -n`` (``make test``), compile every kernel once before the workers start.
-
-    Otherwise the two workers and the notebooks' kernels, starting together on an empty compiled
-    folder, each compile the same kernels (:mod:`regen_suspension.workflow.warm`). Runs in the
-    controlling process only, before xdist starts its workers (its own hook runs last).
-    """
-    if os.environ.get("PYTEST_XDIST_WORKER") or not getattr(session.config.option, "numprocesses", None):
-        return
-    from regen_suspension.workflow import warm
-
-    took = warm.warm()
-    session.config.pluginmanager.get_plugin("terminalreporter").write_line(
-        f"kernels compiled or loaded once for every process: {took:.1f} s")
-
-
 def pytest_sessionfinish(session, exitstatus):
     if _TMP_RUNS:
         shutil.rmtree(_TMP_RUNS, ignore_errors=True)
