@@ -65,6 +65,14 @@ papermill_overhead_s_per_case
     ``python -m regen_suspension.workflow.papermill_sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
     8 speeds) with 4 workers: the mean per case of its wall time minus the notebook's own compute
     (the sum of its cells' run times): process and kernel start-up, parameter injection, writing.
+ns_per_rk4_step_per_core, ns_per_rk4_step_detail
+    The compiled loop's cost per RK4 step: the library sweep's integration time (its median) times
+    the threads it ran on, over the main-loop steps of its 64 cases (a located switch's extra RK4
+    pieces count as part of the step they refine). Beside the 0.1 us budget of a few dozen flops and a
+    tanh per stage. ``ns_per_rk4_step_detail`` gives the same for the library grid with the
+    conventional damper (no controller, no switches) and the continuous asymmetric law with the
+    feasible controller (no located switches), so what a controller and the located switches add
+    shows.
 unrolled_speedup, unrolled_speedup_detail
     Why :mod:`regen_suspension.unrolled` writes code: the generic array kernel's time over the
     unrolled loop's, on the same prepared cases in this process (bit-identical results), for three
@@ -117,6 +125,7 @@ TARGETS = {
     "warmup_s": ("<=", 15.0),
     "unrolled_speedup": (">=", 1.5),
     "library_sweep_points_per_s": (">=", 100.0),
+    "ns_per_rk4_step_per_core": ("<=", 100.0),
     "dask_vs_serial_ratio": ("<=", 1.3),
     "papermill_overhead_s_per_case": ("<=", 3.0),
     "widget_update_s": ("<=", 0.3),
@@ -224,6 +233,13 @@ LIBRARY_GRID = {"speed_kmh": [40.0, 60.0], "damper": "fixed_re", "re_ohm": list(
                 "length_m": 1000.0}
 
 
+def _ns_per_step(cases, seconds: float) -> float:
+    """Nanoseconds per main-loop RK4 step per thread of ``cases`` integrated in ``seconds``."""
+    import numba
+
+    return seconds * numba.get_num_threads() / sum(c.n_steps for c in cases) * 1e9
+
+
 def _sweep_keys() -> dict:
     """library_sweep_points_per_s, library_sweep_integrate_s, dask_vs_serial_ratio, papermill_overhead_s_per_case."""
 
@@ -235,6 +251,15 @@ def _sweep_keys() -> dict:
     cases = [sweeps.point_case(p) for p in sweeps.grid_points(LIBRARY_GRID)]
     out["library_sweep_integrate_s"] = _median_time(lambda: [None for _ in run_batches(cases)])
     out["library_sweep_s"] = serial
+    out["ns_per_rk4_step_per_core"] = _ns_per_step(cases, out["library_sweep_integrate_s"])
+    detail = {}
+    for damper in ("conventional", "continuous_asymmetric"):
+        grid = {k: v for k, v in LIBRARY_GRID.items() if k != "re_ohm"} | {"damper": damper}
+        same = [sweeps.point_case(p) for p in sweeps.grid_points(grid)] * (len(cases) // 2)  # 64 cases, as the library's
+        list(run_batches(same[:1]))
+        detail[damper] = _ns_per_step(same, _median_time(lambda: [None for _ in run_batches(same)]))
+    detail["fixed_re (the library sweep)"] = out["ns_per_rk4_step_per_core"]
+    out["ns_per_rk4_step_detail"] = detail
 
     from distributed import Client, LocalCluster  # optional: only the Dask keys need it
 
@@ -416,7 +441,7 @@ def main(argv=None) -> int:
     for k in ("sine_sweep_s", "baseline_s_per_case", "speedup_vs_solve_ivp", "max_rel_err", "road_case_s",
               "full_car_road_case_s", "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
               "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb", "library_sweep_points_per_s",
-              "library_sweep_integrate_s", "dask_vs_serial_ratio", "papermill_overhead_s_per_case",
+              "library_sweep_integrate_s", "ns_per_rk4_step_per_core", "dask_vs_serial_ratio", "papermill_overhead_s_per_case",
               "papermill_compute_s_per_case", "vehicle_panel_update_s", "unrolled_speedup"):
         tgt = res["targets"].get(k, "measured")
         met = res["met"].get(k, "")
