@@ -23,11 +23,14 @@ What the files show (``tests/test_step_rule.py`` holds each statement to them):
   fixed 0.15 ms step) and only the interval between the samples the metrics are computed from
   changed (0.15-1.2 ms, :func:`sampling`), the voltage-switched symmetric law's tracking error moves
   by 1.7 % and its charging fraction by 5e-4, the lift-off fraction at 50 km/h off-road by 6e-3, and
-  the mean POB by 1.5e-4 to 5e-4 (every policy): in the infeasible band just above the charging
-  threshold, which Zdot crosses within a sample, the force error is not integrated over the band
-  (the cause recorded for the 9 Hz sine in ``tests/test_model.py``, KNOWN_UNRESOLVED). Under the
-  rule in use a halved step is sampled at the same 1 ms wherever the step is at most 1 ms, so the
-  bar there measures the integration; a looser rule's longer step also coarsens the sampling.
+  the mean POB by 1.5e-4 to 5e-4 (every policy), while the RMS acceleration and the DLC move by
+  less than 2e-4. That the estimators are the limit is established; which part of each estimator is
+  not. For the tracking error it fits the cause recorded for the 9 Hz sine in ``tests/test_model.py``
+  (KNOWN_UNRESOLVED: the force error lives in the infeasible band just above the charging threshold,
+  which Zdot crosses within a sample, and is not integrated over the band), not tested separately
+  here. Under the rule in use a halved step is sampled at the same 1 ms wherever the step is at most
+  1 ms, so the bar there measures the integration; a looser rule's longer step also coarsens the
+  sampling.
 
 So the rule stays until those metrics stop depending on where the samples fall (accumulated at every
 step inside the kernel, or integrated over the band). It also means that the voltage-switched
