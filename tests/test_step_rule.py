@@ -62,12 +62,12 @@ def test_a_stored_row_is_what_the_code_computes(stored, rule_index):
 
 
 def test_a_rule_tried_is_undone_even_when_the_run_fails():
-    before = S.DT_MAX_S, S.STEPS_PER_PERIOD
+    before = S.STEPS_PER_PERIOD
     with pytest.raises(RuntimeError):
-        with SR.rule(5e-3, 3):
-            assert (S.DT_MAX_S, S.STEPS_PER_PERIOD) == (5e-3, 3)
+        with SR.with_steps_per_period(3):
+            assert S.STEPS_PER_PERIOD == 3
             raise RuntimeError("a case failed")
-    assert (S.DT_MAX_S, S.STEPS_PER_PERIOD) == before
+    assert S.STEPS_PER_PERIOD == before
 
 
 def test_the_misses_of_the_looser_rules_are_the_metrics_sampling_not_the_integration():

@@ -36,8 +36,8 @@ So the rule stays until those metrics stop depending on where the samples fall (
 step inside the kernel, or integrated over the band). It also means that the voltage-switched
 policy's tracking error carries a sampling error of that order in every table that reports it.
 
-A rule is tried by setting the module's constants for the duration of the run (:func:`rule`): the
-study is a measurement tool, not a way to run the model at another rule.
+A rule is tried by passing its cap and setting the steps per period for the duration of the run
+(:func:`with_steps_per_period`): the study is a measurement tool, not a way to run the model at another rule.
 """
 from __future__ import annotations
 
@@ -93,14 +93,18 @@ def cases(length_m: float | None = None) -> list[tuple[str, dict]]:
 
 
 @contextlib.contextmanager
-def rule(dt_max_s: float, steps_per_period: int):
-    """The step rule (cap, steps per period) in force inside the block, for every model; restored after."""
-    old = S.DT_MAX_S, S.STEPS_PER_PERIOD
-    S.DT_MAX_S, S.STEPS_PER_PERIOD = float(dt_max_s), int(steps_per_period)
+def with_steps_per_period(n: int):
+    """``n`` steps per period of the highest input frequency inside the block, for every model; restored after.
+
+    The step rule reads :data:`~regen_suspension.simulation.STEPS_PER_PERIOD` when it runs, so a given step
+    is also checked against ``n``; the cap is an argument (``dt_max_s``) and needs no such setting.
+    """
+    old = S.STEPS_PER_PERIOD
+    S.STEPS_PER_PERIOD = int(n)
     try:
         yield
     finally:
-        S.DT_MAX_S, S.STEPS_PER_PERIOD = old
+        S.STEPS_PER_PERIOD = old
 
 
 def compare(kw: dict, dt_max_s: float = None, steps_per_period: int = None) -> dict:
@@ -112,7 +116,7 @@ def compare(kw: dict, dt_max_s: float = None, steps_per_period: int = None) -> d
     cap = S.DT_MAX_S if dt_max_s is None else dt_max_s
     spp = S.STEPS_PER_PERIOD if steps_per_period is None else steps_per_period
     kw = dict(kw, record_dt_s=RECORD_DT_S)
-    with rule(cap, spp):
+    with with_steps_per_period(spp):
         base = S.prepare_case(dt_max_s=cap, **kw)
         a = S.simulate(dt_s=base.dt_s, **kw).metrics().astype(float)
         b = S.simulate(dt_s=base.dt_s / 2, **kw).metrics().astype(float)
