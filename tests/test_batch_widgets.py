@@ -110,6 +110,29 @@ def test_a_failing_notebook_keeps_its_executed_notebook_and_no_partial_figures(t
     assert not (out / ".staging" / "toy").exists()
 
 
+def _stream(name, text):
+    return nbformat.v4.new_output("stream", name=name, text=text)
+
+
+def test_a_cells_printing_compares_alike_however_the_kernel_split_it_into_messages(tmp_path):
+    from nbclient import NotebookClient
+
+    # the kernel's output thread flushes every few ms: a pause between two prints sends them as two messages,
+    # and nbclient keeps one output per message (nbval, whose run is the baseline, merges them)
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import time\nprint('a')\ntime.sleep(0.5)\nprint('b')")])
+    NotebookClient(nb, kernel_name="python3", timeout=60, kernel_manager_class=batch.IPCKernelManager).execute()
+    split = nb.cells[0]
+    assert [o.output_type for o in split.outputs] == ["stream", "stream"], split.outputs
+    merged = nbformat.v4.new_code_cell("", outputs=[_stream("stdout", "a\nb\n")])
+    assert batch._signature(split, tmp_path) == batch._signature(merged, tmp_path) == [("stream", "stdout", "a\nb\n")]
+    # what was printed still counts, and stderr stays apart from stdout
+    other = nbformat.v4.new_code_cell("", outputs=[_stream("stdout", "a\n"), _stream("stdout", "c\n")])
+    assert batch._signature(other, tmp_path) != batch._signature(merged, tmp_path)
+    mixed = nbformat.v4.new_code_cell("", outputs=[_stream("stdout", "a\n"), _stream("stderr", "w\n"),
+                                                   _stream("stdout", "b\n")])
+    assert batch._signature(mixed, tmp_path) == [("stream", "stdout", "a\nb\n"), ("stream", "stderr", "w\n")]
+
+
 @pytest.mark.parametrize("name", batch.CHAPTERS)
 def test_committed_notebooks_hold_only_their_checked_outputs(name):
     assert batch.committed_state_problems(NB / f"{name}.ipynb") == []

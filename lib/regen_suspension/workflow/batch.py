@@ -319,7 +319,10 @@ def run_chapters(names, out: Path, params: dict, workers: int | None = None) -> 
 def _signature(cell, out_dir: str) -> list:
     """The outputs of an executed cell, with what differs between identical runs taken out.
 
-    Removed: widget model ids, object addresses, pandas Styler ids and the run's own output folder.
+    Removed: widget model ids, object addresses, pandas Styler ids and the run's own output folder. The
+    stream outputs of a name are merged into one, at its first place, as nbval stores them: how many
+    messages the kernel splits a cell's printing into depends on timing (its output thread flushes
+    every few ms), not on what it printed, and nbclient keeps one output per message.
     """
 
     def clean(data):
@@ -328,15 +331,23 @@ def _signature(cell, out_dir: str) -> list:
         text = re.sub(r"T_[0-9a-f]{5}", "T_", text)
         return text.replace(str(out_dir), "<out_dir>")
 
-    sig = []
+    sig, streams = [], {}  # streams: name -> its place in sig and its text so far
     for o in cell.get("outputs", []):
         if o.get("output_type") == "stream":
-            sig.append(("stream", o.get("name"), clean(o.get("text", ""))))
+            name, text = o.get("name"), o.get("text", "")
+            text = text if isinstance(text, str) else "".join(text)
+            if name in streams:
+                streams[name][1] += text
+            else:
+                streams[name] = [len(sig), text]
+                sig.append(None)  # filled below, once every piece of this stream is in
         elif o.get("output_type") == "error":
             sig.append(("error", o.get("ename"), clean(o.get("evalue", ""))))
         else:
             sig += [(mime, clean(data)) for mime, data in sorted(o.get("data", {}).items())
                     if mime != "application/vnd.jupyter.widget-view+json"]
+    for name, (place, text) in streams.items():
+        sig[place] = ("stream", name, clean(text))
     return sig
 
 
