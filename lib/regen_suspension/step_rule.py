@@ -46,7 +46,6 @@ import contextlib
 import math
 import sys
 
-import numpy as np
 import pandas as pd
 
 from . import dampers as D
@@ -122,8 +121,9 @@ def compare(kw: dict, dt_max_s: float = None, steps_per_period: int = None) -> d
         b = S.simulate(dt_s=base.dt_s / 2, **kw).metrics().astype(float)
     track = [k for k in a.index if k.startswith("tracking_rel")]
     track_change = float((a[track] - b[track]).abs().max()) if track else 0.0  # already relative to the target
+    # a metric that is 0 at both steps (no lift-off) agrees exactly; one that is 0 at one step only moved by inf
     keep = [k for k in a.index if k not in track and ((a[k] != 0) or (b[k] != 0))]
-    rel = ((a[keep] - b[keep]).abs() / b[keep].abs()).replace([np.inf], np.nan).dropna()
+    rel = ((a[keep] - b[keep]).abs() / b[keep].abs()).dropna()
     worst = rel.idxmax() if len(rel) else ""
     top = float(rel.max()) if len(rel) else math.nan
     return {"dt_s": base.dt_s, "steps": base.n_steps, "metrics": int(len(rel)), "worst_metric": worst,
