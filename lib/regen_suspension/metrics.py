@@ -24,6 +24,7 @@ import pandas as pd
 from scipy import fft as sfft
 
 from . import _layout as L
+from . import road_pass
 from .integrator import controller_mode, mode_transitions, peak_re_map, switch_velocities
 
 POWER_TERMS = ("pod_w", "pog_w", "por_w", "pdiode_w", "prb_w", "pob_w", "pob_rated_w", "pconv_w", "pclamp_w",
@@ -153,15 +154,8 @@ def switch_aware_mean_square(x, theta, charging, zero_in_shunt: bool = False, po
                  / (x.size - 1))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _segment(xa, xb, ca, cb, th, zero_in_shunt):
-    """The mean of one sample interval: the trapezoid, or the charging and shunt shares of its ends."""
-    trap = 0.5 * (xa + xb)
-    if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
-        return trap
-    x_ch = trap if (ca and cb) else (xa if ca else (xb if cb else trap))
-    x_sh = trap if ((not ca) and (not cb)) else (xa if not ca else (xb if not cb else (0.0 if zero_in_shunt else trap)))
-    return th * x_ch + (1.0 - th) * x_sh
+_segment = road_pass.segment  # the mean of one sample interval
+_located_interval = road_pass.located_interval
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -178,13 +172,9 @@ def _switch_aware_sum(x, theta, c, zero_in_shunt, square, k, phi):
     v = np.empty(6)
     for q in range(k.size):  # located switches: a trapezoid on each side of the switch, up to its limit
         j = k[q]
-        s = phi[q]
-        r = s - 1.0
         for m in range(6):
             v[m] = x[j - 2 + m] * x[j - 2 + m] if square else x[j - 2 + m]
-        left = v[2] * (s + 1.0) * (s + 2.0) / 2.0 - v[1] * s * (s + 2.0) + v[0] * s * (s + 1.0) / 2.0
-        right = v[3] * (r - 1.0) * (r - 2.0) / 2.0 - v[4] * r * (r - 2.0) + v[5] * r * (r - 1.0) / 2.0
-        located = 0.5 * (v[2] + left) * s + 0.5 * (right + v[3]) * (1.0 - s)
+        located = _located_interval(v[0], v[1], v[2], v[3], v[4], v[5], phi[q])
         total += located - _segment(v[2], v[3], c[j], c[j + 1], theta[j], zero_in_shunt)
     return total
 
@@ -450,7 +440,84 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
       and ``energy_rated_wh_per_km``, the same at the battery's rated 12 V (what it stores);
     * ``charging_fraction``, ``tracking_rel`` (RMS force error / RMS target),
       ``peak_re_ohm``.
+
+    The estimators run over the run's records in one compiled pass (:mod:`regen_suspension.road_pass`);
+    :func:`road_metrics_from_columns` is the same estimators on the channel arrays (the reference).
     """
+    rec = getattr(run, "quarter_records", None)
+    if rec is None:  # a run without the quarter car's record layout: the estimators on its channels
+        return road_metrics_from_columns(run, settle_s, energy)
+    i0 = run._window_index(run.t[0] + settle_s, None)[0]
+    rec = rec[i0:]
+    if rec.shape[0] < 16:
+        raise ValueError(f"run of {run.t[-1]:g} s is too short for settle_s = {settle_s:g} s")
+    electrical = run.damper.is_electrical
+    jumps = _force_jumps(run)
+    bridge = run.circuit.name == "bridge"
+    clamped = math.isfinite(getattr(run.circuit, "clamp_voltage_v", math.inf))
+    zis = np.zeros(road_pass.N_SIGNALS, np.bool_)
+    for q, k in enumerate(POWER_TERMS):
+        zis[q] = bridge and k in ZERO_IN_SHUNT and not (k == "pog_minus_por_w" and clamped)
+    c = road_pass.constants(run.vehicle, run.generator, run.circuit, electrical, jumps)
+    r = road_pass.road_sums(np.ascontiguousarray(rec), c, zis, np.ascontiguousarray(run.case.p, float))
+    n = r[road_pass.R_N]
+    intervals = n - 1
+
+    def mean(s):
+        return r[road_pass.R_SUM + s] / intervals
+
+    def mean_square(s):
+        return r[road_pass.R_SUM2 + s] / intervals
+
+    if jumps:
+        rms_acc = math.sqrt(max(mean_square(road_pass.S_ACC) - mean(road_pass.S_ACC) ** 2, 0.0))
+    else:
+        rms_acc = math.sqrt(r[road_pass.R_ACC_DEV2] / n)
+    w = run.vehicle.static_tyre_load_n
+    rms_td = math.sqrt(r[road_pass.R_TD2] / n)
+    out = {
+        "rms_acc_mps2": rms_acc,
+        "wk_rms_acc_mps2": weighted_rms(np.ascontiguousarray(rec[:, 2]), run.dt_s),
+        "rms_z_m": math.sqrt(r[road_pass.R_Z_DEV2] / n),
+        "rms_zdot_mps": math.sqrt(r[road_pass.R_ZD2] / n),
+        "max_abs_z_m": float(r[road_pass.R_MAX_Z]),
+        "rms_tyre_dyn_n": rms_td,
+        "dlc": rms_td / w,
+        "liftoff_fraction": float(r[road_pass.R_LIFTOFF] / intervals),
+    }
+    if run.damper.kind == L.KIND_CONTROLLED:
+        if jumps:
+            tracking = math.sqrt(mean_square(road_pass.S_ERR)) / math.sqrt(mean_square(road_pass.S_TARGET))
+        else:
+            tracking = math.sqrt(r[road_pass.R_ERR2] / n) / math.sqrt(r[road_pass.R_TARGET2] / n)
+    if not energy:
+        if run.damper.kind == L.KIND_CONTROLLED:
+            out["tracking_rel"] = tracking
+        return pd.Series(out)
+    speed = run.params.get("speed_kmh") or float("nan")
+    terms = POWER_TERMS if electrical else ("pod_w",)
+    absent = {"pconv_w": bridge, "pclamp_w": not clamped}
+    for q, k in enumerate(terms):
+        if absent.get(k, False):
+            out[f"mean_{k}"] = out[f"rms_{k}"] = 0.0
+            continue
+        out[f"mean_{k}"] = float(mean(q))
+        out[f"rms_{k}"] = math.sqrt(mean_square(q))
+    if electrical:
+        out["efficiency_mean"] = out["mean_pob_w"] / out["mean_pog_w"] if out["mean_pog_w"] > 0 else float("nan")
+        out["efficiency_rms"] = out["rms_pob_w"] / out["rms_pog_w"] if out["rms_pog_w"] > 0 else float("nan")
+        hours_per_km = 1.0 / speed if speed == speed else float("nan")
+        out["energy_wh_per_km"] = out["mean_pob_w"] * hours_per_km  # the thesis's POB = E_b |i|
+        out["energy_rated_wh_per_km"] = out["mean_pob_rated_w"] * hours_per_km  # stored, at the rated 12 V
+        out["charging_fraction"] = float(r[road_pass.R_THETA] / intervals)
+        out["peak_re_ohm"] = float(r[road_pass.R_PEAK_RE])
+        if run.damper.kind == L.KIND_CONTROLLED:
+            out["tracking_rel"] = tracking
+    return pd.Series(out)
+
+
+def road_metrics_from_columns(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
+    """:func:`road_metrics` computed on the run's channel arrays (the reference of its compiled pass)."""
     df = run.window(run.t[0] + settle_s)
     if df["as_mps2"].size < 16:
         raise ValueError(f"run of {run.t[-1]:g} s is too short for settle_s = {settle_s:g} s")

@@ -78,7 +78,7 @@ CHANNELS = (
     ("road_mps", "road rate dxo/dt, m/s"),
 )
 N_CH = len(CHANNELS)
-BYTES_PER_RECORD = 8 * (2 * N_CH + 12)  # the kernel's buffer, Run's copies of it and 12 derived channels
+BYTES_PER_RECORD = 8 * (2 * N_CH + 12)  # the kernel's buffer, Run's copy of it and 12 derived channels
 
 
 class SimulationError(RuntimeError):
@@ -464,7 +464,16 @@ class Run:
         self.damper = case.info["_damper"]
         self.generator = case.info["_generator"]
         self.circuit = case.info["_circuit"]
-        self.cols = self._columns(records, copy)
+        #: the kernel's records, one row of :data:`CHANNELS` per sample (what the road metrics' compiled pass reads)
+        self.quarter_records = records.copy() if copy else records
+        self._cols = None
+
+    @property
+    def cols(self) -> dict:
+        """The channels as plain arrays (built on first access)."""
+        if self._cols is None:
+            self._cols = self._columns(self.quarter_records, False)  # views of the records (copied above if asked)
+        return self._cols
 
     def _columns(self, rec, copy):
         cols = {name: (rec[:, q].copy() if copy else rec[:, q]) for q, (name, _) in enumerate(CHANNELS)}

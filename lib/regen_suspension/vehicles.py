@@ -449,7 +449,7 @@ class VehicleRun(Run):
                          "_damper": dmp, **dmp.describe(), "road": self.params.get("road", "")})
             c = Case(self.case.wheel_params[j].copy(), self.case.dt_s, self.case.n_steps, self.case.roads[j],
                      self.case.speed_mps, self.case.y0, self.case.rec_start, self.case.stride, info)
-            self._corners[wheel] = Run(c, rec)
+            self._corners[wheel] = Run(c, rec, copy=False)  # rec is this corner's own
         return self._corners[wheel]
 
     def metrics(self, settle_s: float = 2.0, energy: bool = True):
