@@ -7,11 +7,16 @@ OUT    ?= runs
 
 .PHONY: run test test-fast bench lab strip venv clean sweep
 
+# The pinned environment goes in with uv (from PyPI, through the venv's own pip): it installs the same
+# pinned wheels as pip in 24 s instead of 57 s on this machine, byte-compiled as pip leaves them.
+UV_VERSION := 0.13.15
+UV         := $(BIN)/python -m uv pip install --quiet --python $(BIN)/python
+
 $(STAMP): environment/requirements.txt environment/requirements-dev.txt lib/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -r environment/requirements.txt -r environment/requirements-dev.txt
-	$(BIN)/python -m pip install --quiet --no-deps -e lib
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
+	$(UV) --compile-bytecode -r environment/requirements.txt -r environment/requirements-dev.txt
+	$(UV) --no-deps -e lib
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -113,7 +113,7 @@ def _sign(x):
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def signals(row, c, out):
     """The switch-aware signals of one record row into ``out`` (``S_*``); power terms as :func:`~regen_suspension.circuit.power_split`."""
     zd = row[_VS] - row[_VU]
@@ -157,6 +157,11 @@ def signals(row, c, out):
     out[S_POG], out[S_POR], out[S_PDIODE], out[S_PRB] = pog, por, pdiode, prb
     out[S_POB], out[S_POB_RATED], out[S_PCONV], out[S_PCLAMP] = pob, pob_rated, pconv, pclamp
     out[S_POG_MINUS_POR] = pog - por
+
+
+#: :func:`signals` inlined, for the pass over every row (a call there costs 2.5x the arithmetic; the
+#: corrections of the few intervals that switch call the function, which keeps the compile short)
+_signals_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(signals.py_func)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -289,7 +294,7 @@ def road_sums(rec, c, zero_in_shunt, p):
             elif (m_prev > 0.0) != (m_cur > 0.0):
                 res[R_LIFTOFF] += max(max(m_prev, m_cur), 0.0) / (abs(m_prev) + abs(m_cur) + 1e-300)
             m_prev = m_cur
-        signals(row, c, x)
+        _signals_inline(row, c, x)
         wq = 0.5 if (q == 0 or q == n - 1) else 1.0  # trapezoid weights over the intervals
         for s in range(N_SIGNALS):
             s1[s] += wq * x[s]
