@@ -113,8 +113,7 @@ def _sign(x):
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def signals(row, c, out):
+def _signals(row, c, out):
     """The switch-aware signals of one record row into ``out`` (``S_*``); power terms as :func:`~regen_suspension.circuit.power_split`."""
     zd = row[_VS] - row[_VU]
     force = row[_F]
@@ -159,9 +158,11 @@ def signals(row, c, out):
     out[S_POG_MINUS_POR] = pog - por
 
 
-#: :func:`signals` inlined, for the pass over every row (a call there costs 2.5x the arithmetic; the
-#: corrections of the few intervals that switch call the function, which keeps the compile short)
-_signals_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(signals.py_func)
+#: the signals of one row, compiled: what the corrections of the few intervals that switch call
+signals = numba.njit(cache=True, nogil=True, error_model="numpy")(_signals)
+#: the same inlined, for the pass over every row (a call there costs 2.5x the arithmetic; inlining it
+#: everywhere lengthens the compile)
+_signals_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(_signals)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

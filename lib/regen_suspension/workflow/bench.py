@@ -65,6 +65,11 @@ papermill_overhead_s_per_case
     ``python -m regen_suspension.workflow.papermill_sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
     8 speeds) with 4 workers: the mean per case of its wall time minus the notebook's own compute
     (the sum of its cells' run times): process and kernel start-up, parameter injection, writing.
+road_metrics_pass_speedup
+    The road metrics of the library sweep's 64 runs, one thread: the estimators on the channel arrays
+    (:func:`~regen_suspension.metrics.road_metrics_from_columns`, ``road_metrics_columns_s``) over the
+    compiled pass over the records that :func:`~regen_suspension.metrics.road_metrics` runs
+    (``road_metrics_pass_s``). Measured, no target.
 ns_per_rk4_step_per_core, ns_per_rk4_step_detail
     The compiled loop's cost per RK4 step: the library sweep's integration time (its median) times
     the threads it ran on, over the main-loop steps of its 64 cases (a located switch's extra RK4
@@ -105,7 +110,7 @@ from scipy.integrate import solve_ivp
 
 import regen_suspension as rs
 from .. import dampers as D
-from .. import sweeps, vehicles
+from .. import metrics, sweeps, vehicles
 from ..dampers import regenerative
 from ..integrator import _record
 from ..metrics import sine_metrics
@@ -126,8 +131,8 @@ TARGETS = {
     "unrolled_speedup": (">=", 1.5),
     "library_sweep_points_per_s": (">=", 100.0),
     "ns_per_rk4_step_per_core": ("<=", 100.0),
-    "dask_vs_serial_ratio": ("<=", 1.3),
-    "papermill_overhead_s_per_case": ("<=", 3.0),
+    "dask_vs_serial_ratio": ("<=", 1.2),  # issue 20's targets
+    "papermill_overhead_s_per_case": ("<=", 2.0),
     "widget_update_s": ("<=", 0.3),
     "panel_update_max_s": ("<=", 0.3),
     "bad_parameter_exit_s": ("<=", 2.0),
@@ -260,6 +265,13 @@ def _sweep_keys() -> dict:
         detail[damper] = _ns_per_step(same, _median_time(lambda: [None for _ in run_batches(same)]))
     detail["fixed_re (the library sweep)"] = out["ns_per_rk4_step_per_core"]
     out["ns_per_rk4_step_detail"] = detail
+    runs = []
+    for batch in run_batches(cases):
+        runs += [cases[idx].result(rec, copy=True) for idx, rec, _ in batch]
+    rs.road_metrics(runs[0])
+    out["road_metrics_pass_s"] = _median_time(lambda: [rs.road_metrics(r) for r in runs])
+    out["road_metrics_columns_s"] = _median_time(lambda: [metrics.road_metrics_from_columns(r) for r in runs])
+    out["road_metrics_pass_speedup"] = out["road_metrics_columns_s"] / out["road_metrics_pass_s"]
 
     from distributed import Client, LocalCluster  # optional: only the Dask keys need it
 
@@ -442,7 +454,7 @@ def main(argv=None) -> int:
               "full_car_road_case_s", "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
               "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb", "library_sweep_points_per_s",
               "library_sweep_integrate_s", "ns_per_rk4_step_per_core", "dask_vs_serial_ratio", "papermill_overhead_s_per_case",
-              "papermill_compute_s_per_case", "vehicle_panel_update_s", "unrolled_speedup"):
+              "papermill_compute_s_per_case", "vehicle_panel_update_s", "unrolled_speedup", "road_metrics_pass_speedup"):
         tgt = res["targets"].get(k, "measured")
         met = res["met"].get(k, "")
         print(f"{k:24s} {res[k]:12.4g}  {tgt:8s} {met}")
