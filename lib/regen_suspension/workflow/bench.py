@@ -66,7 +66,7 @@ papermill_overhead_s_per_case
     8 speeds) with 4 workers: the mean per case of its wall time minus the notebook's own compute
     (the sum of its cells' run times): process and kernel start-up, parameter injection, writing.
 road_metrics_pass_speedup
-    The road metrics of 16 of the library sweep's 64 runs (every fourth), one thread: the estimators on the channel arrays
+    The road metrics of the library sweep's 64 runs, one thread, a batch of records at a time: the estimators on the channel arrays
     (:func:`~regen_suspension.metrics.road_metrics_from_columns`, ``road_metrics_columns_s``) over the
     compiled pass over the records that :func:`~regen_suspension.metrics.road_metrics` runs
     (``road_metrics_pass_s``). Measured, no target.
@@ -265,12 +265,12 @@ def _sweep_keys() -> dict:
         detail[damper] = _ns_per_step(same, _median_time(lambda: [None for _ in run_batches(same)]))
     detail["fixed_re (the library sweep)"] = out["ns_per_rk4_step_per_core"]
     out["ns_per_rk4_step_detail"] = detail
-    runs = []  # 16 of the 64, kept in memory (all 64 would hold 0.6 GB of records)
-    for batch in run_batches(cases[::4]):
-        runs += [cases[::4][idx].result(rec, copy=True) for idx, rec, _ in batch]
-    rs.road_metrics(runs[0])
-    out["road_metrics_pass_s"] = _median_time(lambda: [rs.road_metrics(r) for r in runs])
-    out["road_metrics_columns_s"] = _median_time(lambda: [metrics.road_metrics_from_columns(r) for r in runs])
+    out["road_metrics_pass_s"] = out["road_metrics_columns_s"] = 0.0
+    for batch in run_batches(cases):  # a batch's records at a time (all 64 runs would hold 0.6 GB)
+        runs = [cases[idx].result(rec, copy=False) for idx, rec, _ in batch]
+        rs.road_metrics(runs[0])
+        out["road_metrics_pass_s"] += _median_time(lambda: [rs.road_metrics(r) for r in runs])
+        out["road_metrics_columns_s"] += _median_time(lambda: [metrics.road_metrics_from_columns(r) for r in runs])
     out["road_metrics_pass_speedup"] = out["road_metrics_columns_s"] / out["road_metrics_pass_s"]
 
     from distributed import Client, LocalCluster  # optional: only the Dask keys need it
