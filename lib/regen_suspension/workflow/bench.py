@@ -63,8 +63,10 @@ dask_vs_serial_ratio
     (:func:`regen_suspension.workflow.dask_workers.dask_executor`, chunks of 16, workers warm) over the in-process time.
 papermill_overhead_s_per_case
     ``python -m regen_suspension.workflow.papermill_sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
-    8 speeds) with 4 workers: the mean per case of its wall time minus the notebook's own compute
-    (the sum of its cells' run times): process and kernel start-up, parameter injection, writing.
+    8 speeds) with the runner's default workers (one per core): the mean per case of its wall time minus the
+    notebook's own compute (the sum of its cells' run times): process and kernel start-up, parameter
+    injection, writing. ``papermill_overhead_s_per_case_4_workers``: the same with 4 workers on the 2 cores,
+    where a case's wall time also holds its waits for a core.
 road_metrics_pass_speedup
     The road metrics of the library sweep's 64 runs, one thread, a batch of records at a time: the estimators on the channel arrays
     (:func:`~regen_suspension.metrics.road_metrics_from_columns`, ``road_metrics_columns_s``) over the
@@ -286,23 +288,26 @@ def _sweep_keys() -> dict:
     out["dask_vs_serial_ratio"] = out["dask_sweep_s"] / serial
 
 
-    with tempfile.TemporaryDirectory() as d:
-        spec = Path(d) / "bench.yaml"
-        spec.write_text("notebook: 04_energy_regeneration\n"
-                        f"output: {d}/out\n"
-                        "cells: headline\n"
-                        "parameters:\n"
-                        "  speed_kmh: [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]\n")
-        t = time.perf_counter()
-        res = subprocess.run([sys.executable, "-m", "regen_suspension.workflow.papermill_sweep", str(spec), "--workers", "4",
-                              "--no-progress"], capture_output=True, text=True)
-        wall = time.perf_counter() - t
-        if res.returncode != 0:
-            raise RuntimeError(f"benchmark sweep failed: {res.stderr[-2000:]}")
-        table = pd.read_csv(Path(d) / "out" / "results.csv")
-    out["papermill_sweep_wall_s"] = wall
-    out["papermill_compute_s_per_case"] = float(table["compute_s"].mean())
-    out["papermill_overhead_s_per_case"] = float((table["duration_s"] - table["compute_s"]).mean())
+    # oversubscribed (4 at once on this machine's 2 cores: a case's wall time also holds its waits for a core;
+    # this first sweep also fills the results cache the notebook reads), then at the runner's default, one per core
+    for workers, suffix in ((4, "_4_workers"), (os.cpu_count() or 1, "")):
+        with tempfile.TemporaryDirectory() as d:
+            spec = Path(d) / "bench.yaml"
+            spec.write_text("notebook: 04_energy_regeneration\n"
+                            f"output: {d}/out\n"
+                            "cells: headline\n"
+                            "parameters:\n"
+                            "  speed_kmh: [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]\n")
+            t = time.perf_counter()
+            res = subprocess.run([sys.executable, "-m", "regen_suspension.workflow.papermill_sweep", str(spec),
+                                  "--workers", str(workers), "--no-progress"], capture_output=True, text=True)
+            wall = time.perf_counter() - t
+            if res.returncode != 0:
+                raise RuntimeError(f"benchmark sweep failed: {res.stderr[-2000:]}")
+            table = pd.read_csv(Path(d) / "out" / "results.csv")
+        out[f"papermill_sweep_wall_s{suffix}"] = wall
+        out[f"papermill_compute_s_per_case{suffix}"] = float(table["compute_s"].mean())
+        out[f"papermill_overhead_s_per_case{suffix}"] = float((table["duration_s"] - table["compute_s"]).mean())
     return out
 
 
@@ -454,7 +459,7 @@ def main(argv=None) -> int:
               "full_car_road_case_s", "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
               "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb", "library_sweep_points_per_s",
               "library_sweep_integrate_s", "ns_per_rk4_step_per_core", "dask_vs_serial_ratio", "papermill_overhead_s_per_case",
-              "papermill_compute_s_per_case", "vehicle_panel_update_s", "unrolled_speedup", "road_metrics_pass_speedup"):
+              "papermill_overhead_s_per_case_4_workers", "papermill_compute_s_per_case", "vehicle_panel_update_s", "unrolled_speedup", "road_metrics_pass_speedup"):
         tgt = res["targets"].get(k, "measured")
         met = res["met"].get(k, "")
         print(f"{k:24s} {res[k]:12.4g}  {tgt:8s} {met}")
