@@ -105,3 +105,26 @@ def test_an_edit_of_the_physics_is_computed_by_the_next_process(tmp_path):
             assert after[k] == pytest.approx(interpreted[k], rel=1e-9), (what, k)
         # the results cache files the edited physics under the edited key, never the old numbers
         assert after["sweep_cached"] == after["sweep_fresh"] != before["sweep_fresh"], what
+
+
+@pytest.mark.slow
+def test_a_second_process_waits_for_the_first_compile_instead_of_compiling_too(tmp_path):
+    """While one process holds a kernel's compile lock, another that needs the kernel waits, then runs."""
+    import fcntl
+    import time
+
+    lock = jit_cache.cache_folder() / ".batch_1_1.lock"  # the quarter car's kernel (unrolled.batches)
+    script = ("import regen_suspension as rs\n"
+              "print(float(rs.simulate(rs.SineRoad(0.01, 1.5), rs.linear(), duration_s=1.0).df.xs_m.abs().max()))\n")
+    with open(lock, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, env=dict(os.environ, REGEN_COMPILED_DIR=str(jit_cache.compiled_root())))
+        # unlocked, the run loads the compiled kernel and ends in about 2 s; 8 s later it must still be waiting
+        time.sleep(8.0)
+        waiting = proc.poll() is None
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    out, err = proc.communicate(timeout=600)
+    assert waiting, "the second process did not wait for the lock"
+    assert proc.returncode == 0, err[-3000:]
+    assert float(out.strip().splitlines()[-1]) > 0.0  # and, the lock released, it ran

@@ -16,12 +16,16 @@ imported; restart it after an edit). The same key is part of
 :func:`regen_suspension.paths.source_key`, which keys the cached results.
 
 Processes on one machine share the folder (numba writes each cache file to a temporary name and
-renames it, so concurrent readers and writers are safe on a local disk); a Dask worker started with
+renames it, so concurrent readers and writers are safe on a local disk). The large kernels compile
+under a lock in the folder (:func:`first_compile`): processes started together wait for the first
+one's compile and load it, instead of each compiling the same code (three processes at once on an
+empty folder: 26 CPU-s in all instead of 55, measured); a Dask worker started with
 another source computes another key and so never reads this one. The :data:`KEEP` most recently
 written key folders are kept, older ones removed.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import os
@@ -34,6 +38,11 @@ import numba
 import numpy
 from numba.core import caching
 from numba.core.dispatcher import Dispatcher
+
+try:
+    import fcntl
+except ImportError:  # not on Windows: compile unlocked there
+    fcntl = None
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 KEEP = 6  #: key folders kept under the root (an older checkout's kernels are recompiled if it comes back)
@@ -143,6 +152,38 @@ def cache_folder() -> Path:
         return path
     raise RuntimeError(f"cannot write numba's compiled cache at {compiled_dir()} nor at {fallback}: "
                        f"set {ROOT_ENV} to a writable folder")
+
+
+@contextlib.contextmanager
+def first_compile(dispatcher, name: str):
+    """Hold a lock in the keyed folder while this process compiles, or loads, ``dispatcher`` for the first time.
+
+    Processes started together (the test workers, a notebook's kernel, the cases of a sweep) would
+    each compile the same kernel at once: seconds to tens of seconds of one core each, for one
+    result. Under the lock (``<keyed folder>/.<name>.lock``, ``fcntl.flock``: released when the
+    process exits, however it exits) the first compiles and writes the cache; the others then load
+    what it wrote. A dispatcher this process has already compiled takes no lock. Where locking is
+    not available the call goes ahead unlocked.
+    """
+    if compiled(dispatcher) or fcntl is None:
+        yield
+        return
+    try:
+        fh = open(cache_folder() / f".{name}.lock", "a+")
+    except OSError:
+        yield
+        return
+    with fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def compiled(dispatcher) -> bool:
+    """True where ``dispatcher`` has code in this process (or is a plain function: numba switched off)."""
+    return not isinstance(dispatcher, Dispatcher) or bool(dispatcher.signatures)
 
 
 def install() -> None:

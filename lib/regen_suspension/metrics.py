@@ -459,7 +459,7 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     for q, k in enumerate(POWER_TERMS):
         zis[q] = bridge and k in ZERO_IN_SHUNT and not (k == "pog_minus_por_w" and clamped)
     c = road_pass.constants(run.vehicle, run.generator, run.circuit, electrical, jumps)
-    r = road_pass.road_sums(np.ascontiguousarray(rec), c, zis, np.ascontiguousarray(run.case.p, float))
+    r = road_pass.sums(np.ascontiguousarray(rec), c, zis, np.ascontiguousarray(run.case.p, float))
     n = r[road_pass.R_N]
     intervals = n - 1
 

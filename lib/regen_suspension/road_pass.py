@@ -31,6 +31,7 @@ import numba
 import numpy as np
 
 from . import _layout as L
+from . import jit_cache
 from ._twins import JIT
 from .integrator import mode_transitions, switch_velocity
 
@@ -366,3 +367,11 @@ def road_sums(rec, c, zero_in_shunt, p):
         res[R_SUM + s] = s1[s] + corr[s]
         res[R_SUM2 + s] = s2[s] + corr[N_SIGNALS + s]
     return res
+
+
+def sums(rec, c, zero_in_shunt, p):
+    """:func:`road_sums`, its first compile (or load) in this process under the keyed folder's lock."""
+    with jit_cache.first_compile(road_sums, "road_sums"):
+        if not jit_cache.compiled(road_sums):
+            road_sums(rec[:16], c, zero_in_shunt, p)
+    return road_sums(rec, c, zero_in_shunt, p)

@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from . import _layout as L
-from . import metrics, unrolled
+from . import jit_cache, metrics, unrolled
 from .circuit import power_split
 from .dampers import Damper, as_damper, regenerative
 from .integrator import DIVERGENCE_BOUND, N_WHEEL_CH, balance, run_batch
@@ -410,8 +410,12 @@ def run_batches(cases: list[Case], memory_mb: float = 100.0, generic: bool = Fal
             sel = np.array([q for q, sh in enumerate(shapes) if sh == shape], np.int64)
             order, bounds = balance(costs[sel], numba.get_num_threads())
             run = kernels.get(shape, run_batch)
-            run(params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off,
-                rec, strides, widths, out_off, out, status, sel[order], bounds)
+            args = (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off,
+                    rec, strides, widths, out_off, out, status)
+            with jit_cache.first_compile(run, getattr(run, "py_func", run).__name__):
+                if not jit_cache.compiled(run):  # no worker: the call only compiles, or loads
+                    run(*args, sel[order][:0], np.zeros(1, np.int64))
+            run(*args, sel[order], bounds)
         batch = []
         for q in range(len(chunk)):
             rows = out[out_off[q]:out_off[q + 1]].reshape(-1, int(widths[q]))
