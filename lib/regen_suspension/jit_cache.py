@@ -19,7 +19,7 @@ Processes on one machine share the folder (numba writes each cache file to a tem
 renames it, so concurrent readers and writers are safe on a local disk). The large kernels compile
 under a lock in the folder (:func:`first_compile`): processes started together wait for the first
 one's compile and load it, instead of each compiling the same code (three processes at once on an
-empty folder: 26 CPU-s in all instead of 55, measured); a Dask worker started with
+empty folder, measured: one compiles, 22.6 CPU-s; the two others wait and load, 1.6 CPU-s each); a Dask worker started with
 another source computes another key and so never reads this one. The :data:`KEEP` most recently
 written key folders are kept, older ones removed.
 """
