@@ -51,8 +51,8 @@ N_SIGNALS = 13
 N_CONSTANTS = 16
 
 # entries of the result vector of :func:`road_sums`: plain sums, then the switch-aware sums of each signal
-R_N, R_ACC, R_ACC_DEV2, R_Z_DEV2, R_ZD2, R_MAX_Z, R_TD2, R_LIFTOFF, R_ERR2, R_TARGET2, R_THETA, R_PEAK_RE = range(12)
-R_SUM = 12  # R_SUM + s: switch-aware sum of signal s over the intervals
+R_N, R_ACC_DEV2, R_Z_DEV2, R_ZD2, R_MAX_Z, R_TD2, R_LIFTOFF, R_ERR2, R_TARGET2, R_THETA, R_PEAK_RE = range(11)
+R_SUM = R_PEAK_RE + 1  # R_SUM + s: switch-aware sum of signal s over the intervals
 R_SUM2 = R_SUM + N_SIGNALS  # R_SUM2 + s: of its square
 N_RESULTS = R_SUM2 + N_SIGNALS
 
@@ -301,7 +301,6 @@ def road_sums(rec, c, zero_in_shunt, p):
         for s in range(N_SIGNALS):
             s1[s] += wq * x[s]
             s2[s] += wq * (x[s] * x[s])
-    res[R_ACC] = s_acc
     res[R_PEAK_RE] = peak_re if peak_re > -math.inf else math.nan
     mean_acc, mean_z = s_acc / n, s_z / n
     for q in range(n):
