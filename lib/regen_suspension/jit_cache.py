@@ -17,7 +17,7 @@ imported; restart it after an edit). The same key is part of
 
 Processes on one machine share the folder (numba writes each cache file to a temporary name and
 renames it, so concurrent readers and writers are safe on a local disk). The large kernels compile
-under a lock in the folder (:func:`first_compile`): processes started together wait for the first
+under a lock in the folder (:func:`ensure_compiled`): processes started together wait for the first
 one's compile and load it, instead of each compiling the same code (three processes at once on an
 empty folder, measured: one compiles, 22.6 CPU-s; the two others wait and load, 1.6 CPU-s each); a Dask worker started with
 another source computes another key and so never reads this one. The :data:`KEEP` most recently
@@ -25,7 +25,6 @@ written key folders are kept, older ones removed.
 """
 from __future__ import annotations
 
-import contextlib
 import functools
 import hashlib
 import os
@@ -154,29 +153,33 @@ def cache_folder() -> Path:
                        f"set {ROOT_ENV} to a writable folder")
 
 
-@contextlib.contextmanager
-def first_compile(dispatcher, name: str):
-    """Hold a lock in the keyed folder while this process compiles, or loads, ``dispatcher`` for the first time.
+def ensure_compiled(dispatcher, *args, name: str | None = None) -> None:
+    """Compile, or load, ``dispatcher`` for the types of ``args`` under a lock in the keyed folder.
 
     Processes started together (the test workers, a notebook's kernel, the cases of a sweep) would
     each compile the same kernel at once: seconds to tens of seconds of one core each, for one
     result. Under the lock (``<keyed folder>/.<name>.lock``, ``fcntl.flock``: released when the
     process exits, however it exits) the first compiles and writes the cache; the others then load
-    what it wrote. A dispatcher this process has already compiled takes no lock. Where locking is
-    not available the call goes ahead unlocked.
+    what it wrote. ``args`` should make the call cheap (a kernel with no work): the lock is held for
+    the call. A dispatcher this process has already compiled takes no lock; where locking is not
+    available it compiles unlocked.
     """
-    if compiled(dispatcher) or fcntl is None:
-        yield
+    if compiled(dispatcher):
         return
-    try:
-        fh = open(cache_folder() / f".{name}.lock", "a+")
-    except OSError:
-        yield
+    fh = None
+    if fcntl is not None:
+        try:
+            fh = open(cache_folder() / f".{name or dispatcher.py_func.__name__}.lock", "a+")
+        except OSError:
+            fh = None
+    if fh is None:
+        dispatcher(*args)
         return
     with fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
-            yield
+            if not compiled(dispatcher):
+                dispatcher(*args)
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
 

@@ -453,11 +453,10 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
         raise ValueError(f"run of {run.t[-1]:g} s is too short for settle_s = {settle_s:g} s")
     electrical = run.damper.is_electrical
     jumps = _force_jumps(run)
-    bridge = run.circuit.name == "bridge"
-    clamped = math.isfinite(getattr(run.circuit, "clamp_voltage_v", math.inf))
+    terms, absent, zero_in_shunt = _power_term_rules(run)
     zis = np.zeros(road_pass.N_SIGNALS, np.bool_)
     for q, k in enumerate(POWER_TERMS):
-        zis[q] = bridge and k in ZERO_IN_SHUNT and not (k == "pog_minus_por_w" and clamped)
+        zis[q] = zero_in_shunt(k)
     c = road_pass.constants(run.vehicle, run.generator, run.circuit, electrical, jumps)
     r = road_pass.sums(np.ascontiguousarray(rec), c, zis, np.ascontiguousarray(run.case.p, float))
     n = r[road_pass.R_N]
@@ -485,35 +484,20 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
         "dlc": rms_td / w,
         "liftoff_fraction": float(r[road_pass.R_LIFTOFF] / intervals),
     }
+    tracking = None
     if run.damper.kind == L.KIND_CONTROLLED:
         if jumps:
             tracking = math.sqrt(mean_square(road_pass.S_ERR)) / math.sqrt(mean_square(road_pass.S_TARGET))
         else:
             tracking = math.sqrt(r[road_pass.R_ERR2] / n) / math.sqrt(r[road_pass.R_TARGET2] / n)
-    if not energy:
-        if run.damper.kind == L.KIND_CONTROLLED:
-            out["tracking_rel"] = tracking
-        return pd.Series(out)
-    speed = run.params.get("speed_kmh") or float("nan")
-    terms = POWER_TERMS if electrical else ("pod_w",)
-    absent = {"pconv_w": bridge, "pclamp_w": not clamped}
-    for q, k in enumerate(terms):
-        if absent.get(k, False):
-            out[f"mean_{k}"] = out[f"rms_{k}"] = 0.0
-            continue
-        out[f"mean_{k}"] = float(mean(q))
-        out[f"rms_{k}"] = math.sqrt(mean_square(q))
-    if electrical:
-        out["efficiency_mean"] = out["mean_pob_w"] / out["mean_pog_w"] if out["mean_pog_w"] > 0 else float("nan")
-        out["efficiency_rms"] = out["rms_pob_w"] / out["rms_pog_w"] if out["rms_pog_w"] > 0 else float("nan")
-        hours_per_km = 1.0 / speed if speed == speed else float("nan")
-        out["energy_wh_per_km"] = out["mean_pob_w"] * hours_per_km  # the thesis's POB = E_b |i|
-        out["energy_rated_wh_per_km"] = out["mean_pob_rated_w"] * hours_per_km  # stored, at the rated 12 V
-        out["charging_fraction"] = float(r[road_pass.R_THETA] / intervals)
-        out["peak_re_ohm"] = float(r[road_pass.R_PEAK_RE])
-        if run.damper.kind == L.KIND_CONTROLLED:
-            out["tracking_rel"] = tracking
-    return pd.Series(out)
+    if energy:
+        for q, k in enumerate(terms):
+            if absent[k]:
+                out[f"mean_{k}"] = out[f"rms_{k}"] = 0.0
+                continue
+            out[f"mean_{k}"] = float(mean(q))
+            out[f"rms_{k}"] = math.sqrt(mean_square(q))
+    return _finish(out, run, energy, lambda: r[road_pass.R_THETA] / intervals, lambda: r[road_pass.R_PEAK_RE], tracking)
 
 
 def road_metrics_from_columns(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
@@ -542,36 +526,56 @@ def road_metrics_from_columns(run, settle_s: float = 2.0, energy: bool = True) -
         "dlc": float(np.sqrt(np.mean(tyre_dyn**2))) / w,
         "liftoff_fraction": positive_time_fraction(contact_margin(df, run.vehicle)),
     }
-    if not energy:
-        if run.damper.kind == L.KIND_CONTROLLED:
-            out["tracking_rel"] = _tracking_rel(df, theta, charging, pts, run)
-        return pd.Series(out)
-    speed = run.params.get("speed_kmh") or float("nan")
+    tracking = _tracking_rel(df, theta, charging, pts, run) if run.damper.kind == L.KIND_CONTROLLED else None
+    if energy:
+        terms, absent, zero_in_shunt = _power_term_rules(run)
+        for k in terms:
+            if absent[k]:
+                out[f"mean_{k}"] = out[f"rms_{k}"] = 0.0
+                continue
+            x, z = df[k], zero_in_shunt(k)
+            out[f"mean_{k}"] = switch_aware_mean(x, theta, charging, z, pts)
+            out[f"rms_{k}"] = math.sqrt(switch_aware_mean_square(x, theta, charging, z, pts))
+    return _finish(out, run, energy, theta.mean, lambda: np.nanmax(df["re_ohm"]), tracking)
+
+
+def _power_term_rules(run):
+    """``(terms, absent, zero_in_shunt)``: the power terms a run reports, ``absent[k]`` where term k is 0
+    throughout (no need to integrate it), and ``zero_in_shunt(k)`` where it vanishes in shunt.
+
+    The circuit terms jump where the mode switches; their means are taken switch-aware. The converter's
+    shunt band (|E_in| < V_min, a few mm/s) is often crossed between two samples: setting its terms to 0
+    there and not POR would leave the split 1e-6 short of POG, so with the converter every term is
+    treated alike. A clamp takes power in shunt too, so POG - POR does not vanish there.
+    """
     terms = POWER_TERMS if run.damper.is_electrical else ("pod_w",)
     clamped = math.isfinite(getattr(run.circuit, "clamp_voltage_v", math.inf))
-    # The circuit terms jump where the mode switches; their means are taken switch-aware. The converter's shunt
-    # band (|E_in| < V_min, a few mm/s) is often crossed between two samples: setting its terms to 0 there and
-    # not POR would leave the split 1e-6 short of POG, so with the converter every term is treated alike.
     bridge = run.circuit.name == "bridge"
-    absent = {"pconv_w": bridge, "pclamp_w": not clamped}  # zero throughout: no need to integrate them
-    for k in terms:
-        if absent.get(k, False):
-            out[f"mean_{k}"] = out[f"rms_{k}"] = 0.0
-            continue
-        x = df[k]
-        z = bridge and k in ZERO_IN_SHUNT and not (k == "pog_minus_por_w" and clamped)  # a clamp takes power in shunt too
-        out[f"mean_{k}"] = switch_aware_mean(x, theta, charging, z, pts)
-        out[f"rms_{k}"] = math.sqrt(switch_aware_mean_square(x, theta, charging, z, pts))
-    if run.damper.is_electrical:
+    absent = {k: (k == "pconv_w" and bridge) or (k == "pclamp_w" and not clamped) for k in POWER_TERMS}
+
+    def zero_in_shunt(k):
+        return bridge and k in ZERO_IN_SHUNT and not (k == "pog_minus_por_w" and clamped)
+
+    return terms, absent, zero_in_shunt
+
+
+def _finish(out: dict, run, energy: bool, charging_fraction, peak_re, tracking) -> pd.Series:
+    """The road metrics that follow from the means in ``out``: efficiencies, energy per km, and the rest.
+
+    ``charging_fraction`` and ``peak_re`` are callables (taken only with ``energy``); ``tracking`` is
+    the relative tracking error (None where the damper has no controller).
+    """
+    if energy and run.damper.is_electrical:
+        speed = run.params.get("speed_kmh") or float("nan")
         out["efficiency_mean"] = out["mean_pob_w"] / out["mean_pog_w"] if out["mean_pog_w"] > 0 else float("nan")
         out["efficiency_rms"] = out["rms_pob_w"] / out["rms_pog_w"] if out["rms_pog_w"] > 0 else float("nan")
         hours_per_km = 1.0 / speed if speed == speed else float("nan")
         out["energy_wh_per_km"] = out["mean_pob_w"] * hours_per_km  # the thesis's POB = E_b |i|
         out["energy_rated_wh_per_km"] = out["mean_pob_rated_w"] * hours_per_km  # stored, at the rated 12 V
-        out["charging_fraction"] = float(theta.mean())
-        out["peak_re_ohm"] = float(np.nanmax(df["re_ohm"]))
-        if run.damper.kind == L.KIND_CONTROLLED:
-            out["tracking_rel"] = _tracking_rel(df, theta, charging, pts, run)
+        out["charging_fraction"] = float(charging_fraction())
+        out["peak_re_ohm"] = float(peak_re())
+    if tracking is not None:  # a controller: an electrical damper
+        out["tracking_rel"] = tracking
     return pd.Series(out)
 
 

@@ -370,7 +370,5 @@ def road_sums(rec, c, zero_in_shunt, p):
 
 def sums(rec, c, zero_in_shunt, p):
     """:func:`road_sums`, its first compile (or load) in this process under the keyed folder's lock."""
-    with jit_cache.first_compile(road_sums, "road_sums"):
-        if not jit_cache.compiled(road_sums):
-            road_sums(rec[:16], c, zero_in_shunt, p)
+    jit_cache.ensure_compiled(road_sums, rec[:16], c, zero_in_shunt, p)
     return road_sums(rec, c, zero_in_shunt, p)

@@ -412,9 +412,7 @@ def run_batches(cases: list[Case], memory_mb: float = 100.0, generic: bool = Fal
             run = kernels.get(shape, run_batch)
             args = (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off,
                     rec, strides, widths, out_off, out, status)
-            with jit_cache.first_compile(run, getattr(run, "py_func", run).__name__):
-                if not jit_cache.compiled(run):  # no worker: the call only compiles, or loads
-                    run(*args, sel[order][:0], np.zeros(1, np.int64))
+            jit_cache.ensure_compiled(run, *args, sel[order][:0], np.zeros(1, np.int64))  # no worker: no work
             run(*args, sel[order], bounds)
         batch = []
         for q in range(len(chunk)):
@@ -476,11 +474,12 @@ class Run:
     def cols(self) -> dict:
         """The channels as plain arrays (built on first access)."""
         if self._cols is None:
-            self._cols = self._columns(self.quarter_records, False)  # views of the records (copied above if asked)
+            self._cols = self._columns(self.quarter_records)
         return self._cols
 
-    def _columns(self, rec, copy):
-        cols = {name: (rec[:, q].copy() if copy else rec[:, q]) for q, (name, _) in enumerate(CHANNELS)}
+    def _columns(self, rec):
+        """The channels of records ``rec``: views of its columns (copied in ``_load`` if asked), and the derived ones."""
+        cols = {name: rec[:, q] for q, (name, _) in enumerate(CHANNELS)}
         cols["mode"] = cols["mode"].astype(np.int8)
         cols["z_m"] = cols["xs_m"] - cols["xu_m"]
         cols["zdot_mps"] = cols["vs_mps"] - cols["vu_mps"]
