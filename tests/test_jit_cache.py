@@ -23,29 +23,33 @@ PROBE = """
 import json
 import regen_suspension as rs
 from regen_suspension import jit_cache, paths
-damper = {damper}
-run = rs.simulate(rs.SineRoad(0.01, 1.5), damper, duration_s=2.0)
-out = {{"peak_force_n": float(run.df.force_n.abs().max()), "rms_acc_mps2": float((run.df.as_mps2 ** 2).mean() ** 0.5)}}
-if {sweeps}:
-    out["sweep_cached"] = float(rs.sine_sweep([1.5], 0.01, damper, cache=True).iloc[0]["peak_acc_mps2"])
-    out["sweep_fresh"] = float(rs.sine_sweep([1.5], 0.01, damper).iloc[0]["peak_acc_mps2"])
+out = {{}}
+for name, damper in {dampers}.items():
+    damper = eval(damper, {{"rs": rs}})
+    run = rs.simulate(rs.SineRoad(0.01, 1.5), damper, duration_s=2.0)
+    out[name] = {{"peak_force_n": float(run.df.force_n.abs().max()), "rms_acc_mps2": float((run.df.as_mps2 ** 2).mean() ** 0.5)}}
+    if {sweeps}:
+        out[name]["sweep_cached"] = float(rs.sine_sweep([1.5], 0.01, damper, cache=True).iloc[0]["peak_acc_mps2"])
+        out[name]["sweep_fresh"] = float(rs.sine_sweep([1.5], 0.01, damper).iloc[0]["peak_acc_mps2"])
 print(json.dumps(out | {{"code_key": jit_cache.CODE_KEY, "source_key": paths.source_key(),
                   "cache_path": getattr(getattr(rs.integrator.run_batch, "_cache", None), "_cache_path", "")}}))
 """
 
-#: (file, the line as it stands, the edited line, the damper the probe runs)
+#: the dampers the probe runs, by name
+DAMPERS = {"linear": "rs.linear()", "fixed_re": "rs.fixed_re(10.0)"}
+#: (file, the line as it stands, the edited line, the damper of DAMPERS whose result the edit moves)
 EDITS = {
-    "damper law": ("dampers.py", "    return p[L.C_LIN] * zd\n", "    return 2.0 * p[L.C_LIN] * zd\n", "rs.linear()"),
+    "damper law": ("dampers.py", "    return p[L.C_LIN] * zd\n", "    return 2.0 * p[L.C_LIN] * zd\n", "linear"),
     "circuit": ("circuit.py", "    return p[L.K_MOTOR] * i, target, i, re, mode, di\n",
-                "    return 2.0 * p[L.K_MOTOR] * i, target, i, re, mode, di\n", "rs.fixed_re(10.0)"),
-    "model": ("model.py", "    fs = p[L.KS] * (zb - xu)\n", "    fs = 2.0 * p[L.KS] * (zb - xu)\n", "rs.linear()"),
+                "    return 2.0 * p[L.K_MOTOR] * i, target, i, re, mode, di\n", "fixed_re"),
+    "model": ("model.py", "    fs = p[L.KS] * (zb - xu)\n", "    fs = 2.0 * p[L.KS] * (zb - xu)\n", "linear"),
 }
 
 
-def _probe(tree: Path, damper: str, env: dict, sweeps: bool = True) -> dict:
+def _probe(tree: Path, env: dict, sweeps: bool = True) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree / "lib"), REGEN_REPO_DIR=str(tree), **env)
     env.pop("REGEN_DATA_DIR", None)
-    res = subprocess.run([sys.executable, "-c", PROBE.format(damper=damper, sweeps=sweeps)], env=env, cwd=tree,
+    res = subprocess.run([sys.executable, "-c", PROBE.format(dampers=DAMPERS, sweeps=sweeps)], env=env, cwd=tree,
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -68,43 +72,59 @@ def test_the_locator_claims_the_package_and_nothing_else():
     assert jit_cache.KeyedLocator.from_function(json.dumps, json.__file__) is None
 
 
-def _edit_and_probe(what: str, root: Path) -> dict:
-    """The unedited copy's numbers, the edited copy's compiled ones and the same source interpreted."""
-    name, line, edited, damper = EDITS[what]
-    tree = _copy(root / "tree")
+def _set(tree: Path, what: str, edited: bool) -> None:
+    """Apply (or undo) one edit of :data:`EDITS` in the copy ``tree``."""
+    name, line, new, _ = EDITS[what]
     source = tree / "lib" / PACKAGE.name / name
     text = source.read_text()
-    assert text.count(line) == 1, f"the probe's line is no longer in {name}: update EDITS"
-    # the compiled root holds what this process compiled for the unedited source (copied there)
-    compiled = root / "compiled"
-    shutil.copytree(jit_cache.compiled_dir(), compiled / jit_cache.CODE_KEY)
-    env = {"REGEN_COMPILED_DIR": str(compiled), "REGEN_CACHE_DIR": str(root / "results")}
-    before = _probe(tree, damper, env)
-    source.write_text(text.replace(line, edited))
-    after = _probe(tree, damper, env)
-    interpreted = _probe(tree, damper, env | {"NUMBA_DISABLE_JIT": "1"}, sweeps=False)
-    return {"before": before, "after": after, "interpreted": interpreted, "compiled": str(compiled)}
+    old, repl = (line, new) if edited else (new, line)
+    assert text.count(old) == 1, f"the probe's line is no longer in {name}: update EDITS"
+    source.write_text(text.replace(old, repl))
 
 
 @pytest.mark.slow
 def test_an_edit_of_the_physics_is_computed_by_the_next_process(tmp_path):
-    from concurrent.futures import ThreadPoolExecutor
+    """Each of three files edited: a new key each time, and the next process computes all three edits.
 
-    with ThreadPoolExecutor(len(EDITS)) as pool:  # each edit compiles afresh: the three at once
-        found = dict(zip(EDITS, pool.map(lambda w: _edit_and_probe(w, tmp_path / w.replace(" ", "_")), EDITS)))
-    for what, r in found.items():
-        before, after, interpreted = r["before"], r["after"], r["interpreted"]
-        assert before["code_key"] == jit_cache.CODE_KEY, "an unedited copy has this package's key"
-        assert before["cache_path"] == str(Path(r["compiled"]) / jit_cache.CODE_KEY)
-        assert after["code_key"] != before["code_key"] and after["source_key"] != before["source_key"], what
-        assert after["cache_path"] == str(Path(r["compiled"]) / after["code_key"]), "a new folder for the new source"
+    The edited source compiles once (the three edits together); the interpreter runs the same
+    source, and with each edit undone in turn, so a compiled piece that missed any one edit would
+    disagree with the interpreter by the size of that edit (more than 1 %, checked below).
+    """
+    tree = _copy(tmp_path / "tree")
+    pkg = tree / "lib" / PACKAGE.name
+    # the compiled root holds what this process compiled for the unedited source (copied there)
+    compiled = tmp_path / "compiled"
+    shutil.copytree(jit_cache.compiled_dir(), compiled / jit_cache.CODE_KEY)
+    env = {"REGEN_COMPILED_DIR": str(compiled), "REGEN_CACHE_DIR": str(tmp_path / "results")}
+    before = _probe(tree, env)
+    assert before["code_key"] == jit_cache.CODE_KEY == jit_cache.code_key(pkg), "an unedited copy has this package's key"
+    assert before["cache_path"] == str(compiled / jit_cache.CODE_KEY)
+    keys = [before["code_key"]]
+    for what in EDITS:  # every file's edit alone gives a key of its own
+        _set(tree, what, True)
+        keys.append(jit_cache.code_key(pkg))
+        _set(tree, what, False)
+    assert len(set(keys)) == len(keys) and jit_cache.code_key(pkg) == keys[0], keys
+    for what in EDITS:
+        _set(tree, what, True)
+    after = _probe(tree, env)
+    interpreted = _probe(tree, env | {"NUMBA_DISABLE_JIT": "1"}, sweeps=False)
+    assert after["code_key"] not in keys and after["source_key"] != before["source_key"]
+    assert after["cache_path"] == str(compiled / after["code_key"]), "a new folder for the new source"
+    for name in DAMPERS:
+        b, a, i = before[name], after[name], interpreted[name]
         for k in ("peak_force_n", "rms_acc_mps2"):
-            # the edit doubles a force: the result must move by far more than 1 %
-            assert abs(after[k] / before[k] - 1.0) > 0.01, (what, k, before[k], after[k])
+            assert abs(a[k] / b[k] - 1.0) > 0.01, (name, k, b[k], a[k])  # the edits double forces: far more than 1 %
             # compiled against interpreted arithmetic of the same source (libm, operation order): 1e-9
-            assert after[k] == pytest.approx(interpreted[k], rel=1e-9), (what, k)
+            assert a[k] == pytest.approx(i[k], rel=1e-9), (name, k)
         # the results cache files the edited physics under the edited key, never the old numbers
-        assert after["sweep_cached"] == after["sweep_fresh"] != before["sweep_fresh"], what
+        assert a["sweep_cached"] == a["sweep_fresh"] != b["sweep_fresh"], name
+    for what, (_, _, _, name) in EDITS.items():  # each edit is seen in the result the compiled run matched
+        _set(tree, what, False)
+        without = _probe(tree, env | {"NUMBA_DISABLE_JIT": "1"}, sweeps=False)[name]
+        _set(tree, what, True)
+        for k in ("peak_force_n", "rms_acc_mps2"):
+            assert abs(without[k] / interpreted[name][k] - 1.0) > 0.01, (what, name, k, without[k], interpreted[name][k])
 
 
 @pytest.mark.slow
