@@ -554,3 +554,30 @@ def test_every_run_is_a_run(city):
         assert set(run.energy_balance()) == {"road_work_j", "damper_j", "tyre_damping_j", "stored_change_j"}
     assert repr(full).startswith("VehicleRun(") and repr(quarter).startswith("Run(")
     assert "force_n_fl" in full.window(1.0, 2.0) and "force_n" in quarter.window(1.0, 2.0)
+
+
+def test_a_kept_vehicle_study_is_the_computed_one_and_keyed_by_every_input(tmp_path, monkeypatch):
+    """``cache=True`` keeps a study's table; the same inputs load it, another input computes another."""
+    import pandas as pd
+
+    from regen_suspension.vehicle_studies import VehicleStudy
+
+    monkeypatch.setenv("REGEN_CACHE_DIR", str(tmp_path))
+    study = VehicleStudy(run_s=4.0)
+    roads = {"city": rs.city_road(seed=2008, length_m=200.0)}
+    args = ("thesis_car", roads, ["continuous_symmetric"], 40.0)
+    fresh = study.full_vs_quarter(*args)
+    kept = study.full_vs_quarter(*args, cache=True)
+    files = sorted(tmp_path.glob("vehicle-full-vs-quarter-*.pkl"))
+    assert len(files) == 1
+    pd.testing.assert_frame_equal(kept, fresh)  # what is kept is what was computed
+    stamp = files[0].stat().st_mtime_ns
+    pd.testing.assert_frame_equal(study.full_vs_quarter(*args, cache=True), fresh)
+    assert files[0].stat().st_mtime_ns == stamp, "the same inputs load the kept table"
+    # another seat (the study's own setting) and another road seed: each its own file and its own numbers
+    seat = VehicleStudy(run_s=4.0, seat_fraction=0.3).full_vs_quarter(*args, cache=True)
+    seed = study.full_vs_quarter("thesis_car", {"city": rs.city_road(seed=2009, length_m=200.0)},
+                                 ["continuous_symmetric"], 40.0, cache=True)
+    assert len(list(tmp_path.glob("vehicle-full-vs-quarter-*.pkl"))) == 3
+    assert not np.allclose(seat["seat_wk_rms_mps2"], fresh["seat_wk_rms_mps2"])
+    assert not np.allclose(seed["full_car_wh_per_km"], fresh["full_car_wh_per_km"])

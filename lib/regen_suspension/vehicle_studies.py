@@ -4,7 +4,8 @@ coherence, the laws' comfort at the seat, and the mass effect. Each returns a Da
 :class:`VehicleStudy` holds what every study shares: the generator's flux density (every vehicle's
 generator is the thesis's at that B, sized for the vehicle, :func:`~regen_suspension.vehicles.sized_circuit`),
 the fixed resistor where a fixed-Re damper appears, the seat position, and the length and recording
-of each random-road run.
+of each random-road run. Each study takes ``cache=True`` to keep its table in ``runs/.cache`` (keyed by
+the package's source and every input, :func:`regen_suspension.sweeps.input_key`), as the sweeps do.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import pandas as pd
 
 from . import vehicles as VH
 from .parameters import ParameterError, check_positive, thesis_generator
+from .paths import cache_dir, cached_pickle
 from .simulation import prepare_case, run_all, run_many, simulate
 
 #: steps from four uncoupled quarter cars to the preset (:meth:`VehicleStudy.full_vs_quarter`)
@@ -54,6 +56,12 @@ class VehicleStudy:
         VH.vehicle_preset("thesis_car").with_seat_at(self.seat_fraction)  # checked, named
 
     # ------------------------------------------------------------ set-up
+
+    def _kept(self, kind: str, inputs: tuple, compute):
+        """``compute()``, kept as ``<cache_dir>/vehicle-<kind>-<key>.pkl``, the key of this study and ``inputs``."""
+        from .sweeps import input_key  # sweeps imports the vehicle models, not these studies: no cycle
+
+        return cached_pickle(cache_dir() / f"vehicle-{kind}-{input_key((self, *inputs))}.pkl", compute)
 
     def preset(self, name: str, kind: str = "full") -> VH.VehicleModel:
         """The preset with this study's seat."""
@@ -104,11 +112,14 @@ class VehicleStudy:
         return [(LADDER[0], m0, "identical"), (LADDER[1], m1, "identical"), (LADDER[2], base, "identical"),
                 (LADDER[3], base, "isotropic")]
 
-    def full_vs_quarter(self, vehicle: str, roads: dict, laws, speed_kmh: float) -> pd.DataFrame:
+    def full_vs_quarter(self, vehicle: str, roads: dict, laws, speed_kmh: float, cache: bool = False) -> pd.DataFrame:
         """The full car's harvest against four times its quarter car's, one cause switched on per step.
 
         Indexed by (road, damper, step); ``full_over_four_quarter`` is the ratio of the harvests.
         """
+        if cache:
+            return self._kept("full-vs-quarter", (vehicle, roads, tuple(laws), speed_kmh),
+                              lambda: self.full_vs_quarter(vehicle, roads, laws, speed_kmh))
         car = self.preset(vehicle)
         cases, keys = [], []
         for rname, road in roads.items():
@@ -138,8 +149,11 @@ class VehicleStudy:
         return pd.DataFrame(rows).set_index(["road", "damper", "step"])
 
     def coherence_models(self, vehicle: str, roads: dict, damper: str, speed_kmh: float,
-                         coherences=COHERENCES) -> pd.DataFrame:
+                         coherences=COHERENCES, cache: bool = False) -> pd.DataFrame:
         """The full car on left/right tracks of each coherence model, indexed by (road, coherence)."""
+        if cache:
+            return self._kept("coherence", (vehicle, roads, damper, speed_kmh, tuple(coherences)),
+                              lambda: self.coherence_models(vehicle, roads, damper, speed_kmh, coherences))
         car = self.preset(vehicle)
         cases, keys = [], []
         for rname, road in roads.items():
@@ -154,7 +168,7 @@ class VehicleStudy:
                          "seat_wk_rms_mps2": m["seat_wk_rms_mps2"], "seat_wd_y_rms_mps2": m["seat_wd_y_rms_mps2"]})
         return pd.DataFrame(rows).set_index(["road", "coherence"])
 
-    def comfort_laws(self, vehicle: str, roads: dict, speeds, laws) -> tuple[pd.DataFrame, pd.DataFrame]:
+    def comfort_laws(self, vehicle: str, roads: dict, speeds, laws, cache: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
         """Seat comfort of the full car and the quarter car's Wk for each law: ``(absolute, relative)``.
 
         Both indexed by (road, speed_kmh, damper); the relative table holds each law's change against
@@ -163,6 +177,9 @@ class VehicleStudy:
         """
         if "conventional" not in laws:
             raise ParameterError(f"laws = {tuple(laws)!r}: must include 'conventional', the reference")
+        if cache:
+            return self._kept("comfort", (vehicle, roads, tuple(speeds), tuple(laws)),
+                              lambda: self.comfort_laws(vehicle, roads, speeds, laws))
         car = self.preset(vehicle)
         cases, keys, qcases = [], [], []
         for rname, road in roads.items():
@@ -192,11 +209,15 @@ class VehicleStudy:
                         "seat_vtv_change": r.seat_vtv_mps2 / b.seat_vtv_mps2 - 1})
         return comfort, pd.DataFrame(rel).set_index(["road", "speed_kmh", "damper"])
 
-    def mass_effect(self, vehicles, roads: dict, speeds, laws=("conventional", "continuous_symmetric")) -> pd.DataFrame:
+    def mass_effect(self, vehicles, roads: dict, speeds, laws=("conventional", "continuous_symmetric"),
+                    cache: bool = False) -> pd.DataFrame:
         """Harvest per damper and per tonne, efficiency and comfort of each vehicle.
 
         ``vehicles``: ``(label, preset, sizing)`` triples. Indexed by (vehicle, road, speed_kmh, damper).
         """
+        if cache:
+            return self._kept("mass-effect", (tuple(vehicles), roads, tuple(speeds), tuple(laws)),
+                              lambda: self.mass_effect(vehicles, roads, speeds, laws))
         cases, keys = [], []
         for label, name, sizing in vehicles:
             m = self.preset(name)
