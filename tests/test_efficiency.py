@@ -53,3 +53,20 @@ def test_bad_input_names_the_parameter():
     with pytest.raises(rs.ParameterError, match="must be a Damper or one of the names"):
         EF.gaussian_rms_efficiency(0.1, 3.0)
     assert math.isinf(EF.linear_threshold_mps(1e9))  # a target out of reach: never charges
+
+
+def test_a_kept_efficiency_curve_is_the_computed_one_and_keyed_by_every_input(tmp_path, monkeypatch):
+    """``cache=True`` keeps eta(sigma); the same inputs load it, another damper or sigma computes its own."""
+    monkeypatch.setenv("REGEN_CACHE_DIR", str(tmp_path))
+    sig = np.array([0.05, 0.2])
+    fresh = EF.gaussian_rms_efficiency(sig, "continuous_asymmetric")
+    kept = EF.gaussian_rms_efficiency(sig, "continuous_asymmetric", cache=True)
+    files = list(tmp_path.glob("gaussian-efficiency-*.pkl"))
+    assert len(files) == 1 and np.array_equal(kept, fresh)
+    stamp = files[0].stat().st_mtime_ns
+    assert np.array_equal(EF.gaussian_rms_efficiency(sig, "continuous_asymmetric", cache=True), fresh)
+    assert files[0].stat().st_mtime_ns == stamp, "the same inputs load the kept curve"
+    other = EF.gaussian_rms_efficiency(sig, "continuous_symmetric", cache=True)
+    assert EF.gaussian_rms_efficiency(0.05, "continuous_asymmetric", cache=True) == fresh[0]  # a scalar stays a scalar
+    assert len(list(tmp_path.glob("gaussian-efficiency-*.pkl"))) == 3
+    assert not np.allclose(other, fresh)

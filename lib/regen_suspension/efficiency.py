@@ -146,16 +146,26 @@ def sample_rms_efficiency(zdot_mps, damper, generator: GeneratorParams | None = 
 
 
 def gaussian_rms_efficiency(sigma_mps, damper, generator: GeneratorParams | None = None,
-                            circuit: CircuitParams | None = None):
+                            circuit: CircuitParams | None = None, cache: bool = False):
     """eta(sigma) = RMS POB / RMS POG for Zdot ~ N(0, sigma^2), by quadrature over :func:`power_map`.
 
     ``sigma_mps``: RMS relative velocities (m/s, array). Each sigma gets its own grid, to 10 sigma
     with 4000 points per sigma; the trapezoid's error at the power map's jumps (the switch speeds)
-    is then below 1e-4 relative (tested against the closed form).
+    is then below 1e-4 relative (tested against the closed form). ``cache=True`` keeps the result in
+    ``runs/.cache``, keyed by the package's source and every input (a curve of 400 sigmas takes
+    about 4 s).
     """
     sig = np.atleast_1d(np.asarray(sigma_mps, float))
     if not np.all(np.isfinite(sig)) or np.any(sig <= 0):
         raise ParameterError(f"sigma_mps = {sigma_mps!r}: must be finite and > 0 (an RMS relative velocity, m/s)")
+    if cache:
+        from .paths import cache_dir, cached_pickle
+        from .sweeps import input_key  # sweeps imports this module's package, not this module: no cycle
+
+        inputs = (sig, as_damper(damper), generator or thesis_generator(), as_circuit(circuit))
+        out = cached_pickle(cache_dir() / f"gaussian-efficiency-{input_key(inputs)}.pkl",
+                            lambda: gaussian_rms_efficiency(sig, damper, generator, circuit))
+        return out if np.ndim(sigma_mps) else float(out[0])
     out = np.empty(sig.size)
     for q, s in enumerate(sig):
         z, pog, pob = power_map(damper, generator, circuit, 10.0 * float(s), GRID_PER_SIGMA * 20 + 1)
