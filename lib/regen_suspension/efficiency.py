@@ -159,12 +159,10 @@ def gaussian_rms_efficiency(sigma_mps, damper, generator: GeneratorParams | None
     if not np.all(np.isfinite(sig)) or np.any(sig <= 0):
         raise ParameterError(f"sigma_mps = {sigma_mps!r}: must be finite and > 0 (an RMS relative velocity, m/s)")
     if cache:
-        from .paths import cache_dir, cached_pickle
-        from .sweeps import input_key  # sweeps imports this module's package, not this module: no cycle
+        from .sweeps import kept  # sweeps does not import this module: no cycle
 
-        inputs = (sig, as_damper(damper), generator or thesis_generator(), as_circuit(circuit))
-        out = cached_pickle(cache_dir() / f"gaussian-efficiency-{input_key(inputs)}.pkl",
-                            lambda: gaussian_rms_efficiency(sig, damper, generator, circuit))
+        out = kept("gaussian-efficiency", (sig, as_damper(damper), generator or thesis_generator(), as_circuit(circuit)),
+                   lambda: gaussian_rms_efficiency(sig, damper, generator, circuit))
         return out if np.ndim(sigma_mps) else float(out[0])
     out = np.empty(sig.size)
     for q, s in enumerate(sig):

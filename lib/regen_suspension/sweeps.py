@@ -177,10 +177,14 @@ def input_key(inputs) -> str:
     return hashlib.sha256(f"{source_key()}|{text}".encode()).hexdigest()[:20]
 
 
+def kept(kind: str, inputs, compute, keep=lambda result: True):
+    """``compute()``, kept as ``<cache_dir>/<kind>-<key>.pkl`` (:func:`input_key` of ``inputs``) when ``keep(result)``."""
+    return cached_pickle(cache_dir() / f"{kind}-{input_key(inputs)}.pkl", compute, keep=keep)
+
+
 def _through_cache(kind: str, inputs, compute) -> pd.DataFrame:
-    """``compute()``, kept as ``<cache_dir>/<kind>-<key>.pkl``; a frame with a failed case is not kept."""
-    return cached_pickle(cache_dir() / f"{kind}-{input_key(inputs)}.pkl", compute,
-                         keep=lambda df: bool((df["error"] == "").all()))
+    """:func:`kept`; a frame with a failed case is not kept."""
+    return kept(kind, inputs, compute, keep=lambda df: bool((df["error"] == "").all()))
 
 
 def damper_label(d: Damper) -> str:

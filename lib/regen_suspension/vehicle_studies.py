@@ -5,7 +5,7 @@ coherence, the laws' comfort at the seat, and the mass effect. Each returns a Da
 generator is the thesis's at that B, sized for the vehicle, :func:`~regen_suspension.vehicles.sized_circuit`),
 the fixed resistor where a fixed-Re damper appears, the seat position, and the length and recording
 of each random-road run. Each study takes ``cache=True`` to keep its table in ``runs/.cache`` (keyed by
-the package's source and every input, :func:`regen_suspension.sweeps.input_key`), as the sweeps do.
+the package's source and every input, :func:`regen_suspension.sweeps.kept`), as the sweeps do.
 """
 from __future__ import annotations
 
@@ -16,7 +16,6 @@ import pandas as pd
 
 from . import vehicles as VH
 from .parameters import ParameterError, check_positive, thesis_generator
-from .paths import cache_dir, cached_pickle
 from .simulation import prepare_case, run_all, run_many, simulate
 
 #: steps from four uncoupled quarter cars to the preset (:meth:`VehicleStudy.full_vs_quarter`)
@@ -59,9 +58,9 @@ class VehicleStudy:
 
     def _kept(self, kind: str, inputs: tuple, compute):
         """``compute()``, kept as ``<cache_dir>/vehicle-<kind>-<key>.pkl``, the key of this study and ``inputs``."""
-        from .sweeps import input_key  # sweeps imports the vehicle models, not these studies: no cycle
+        from .sweeps import kept  # sweeps imports the vehicle models, not these studies: no cycle
 
-        return cached_pickle(cache_dir() / f"vehicle-{kind}-{input_key((self, *inputs))}.pkl", compute)
+        return kept(f"vehicle-{kind}", (self, *inputs), compute)
 
     def preset(self, name: str, kind: str = "full") -> VH.VehicleModel:
         """The preset with this study's seat."""
