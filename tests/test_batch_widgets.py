@@ -110,6 +110,22 @@ def test_a_failing_notebook_keeps_its_executed_notebook_and_no_partial_figures(t
     assert not (out / ".staging" / "toy").exists()
 
 
+def test_the_later_chapters_kernels_are_compiled_ahead_and_only_theirs():
+    """The batch compiles the vehicle kernels of the chapters that start later beside the first ones: a
+    process that ran compile_ahead for the half car holds its kernel and not the full car's (checked in
+    a fresh process, so no kernel this test process compiled can make it pass)."""
+    assert batch.ahead_kinds(["05_feasibility_summary", "07_vehicle_models"]) == ("full", "half")
+    assert batch.ahead_kinds(["04_energy_regeneration", "05_feasibility_summary"]) == ()
+    code = ("from regen_suspension import jit_cache, unrolled\n"
+            "from regen_suspension.workflow import batch\n"
+            "batch.compile_ahead(('half',))\n"
+            "k = unrolled.batches()\n"
+            "print(jit_cache.compiled(k[(2, 2)]), jit_cache.compiled(k[(3, 4)]), jit_cache.compiled(k[(1, 1)]))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == ["True", "False", "False"]
+
+
 def _stream(name, text):
     return nbformat.v4.new_output("stream", name=name, text=text)
 

@@ -283,6 +283,42 @@ START_ORDER = ("02_regenerative_damper", "03_ride_and_tire_loads", "07_vehicle_m
                "04_energy_regeneration", "05_feasibility_summary")
 
 
+#: what a chapter compiles that the others do not: its models' kernels, compiled ahead (:func:`compile_ahead`)
+AHEAD = {"07_vehicle_models": ("full", "half")}
+
+
+def compile_ahead(kinds) -> None:
+    """Compile (or load) the kernels of the vehicle models ``kinds`` and their metrics: a short city run of each.
+
+    The batch runs this in a process of its own beside the first chapters. Those two start with the same
+    quarter-car compile, which one of them does under its lock while the other waits; the idle core
+    compiles the half and full car meanwhile, so the chapter that needs them later loads them (the
+    keyed folder is shared, :mod:`regen_suspension.jit_cache`). Nothing it computes is kept but the
+    compiled code.
+    """
+    from ..dampers import regenerative
+    from ..simulation import simulate
+    from ..vehicles import thesis_car
+
+    for kind in kinds:
+        simulate(city_road(length_m=200.0), regenerative(), 50.0, 3.0, vehicle=thesis_car(kind)).metrics()
+
+
+def ahead_kinds(names) -> tuple:
+    """The vehicle models whose kernels the chapters ``names`` compile and the first ones do not (:data:`AHEAD`)."""
+    return tuple(dict.fromkeys(k for nm in names for k in AHEAD.get(nm, ())))
+
+
+def _ahead(names) -> multiprocessing.Process | None:
+    """The :func:`compile_ahead` process for the chapters ``names`` (started), or None if none asks for one."""
+    kinds = ahead_kinds(names)
+    if not kinds:
+        return None
+    proc = multiprocessing.get_context("spawn").Process(target=compile_ahead, args=(kinds,), daemon=True)
+    proc.start()
+    return proc
+
+
 def run_chapters(names, out: Path, params: dict, workers: int | None = None) -> list[tuple[str, bool]]:
     """Run chapter notebooks ``names``, ``workers`` at once (each in its own process and kernel).
 
@@ -302,6 +338,7 @@ def run_chapters(names, out: Path, params: dict, workers: int | None = None) -> 
             record(name, *run_chapter(name, out, params))
         return [(name, done[name]) for name in names]
     order = sorted(names, key=lambda nm: START_ORDER.index(nm) if nm in START_ORDER else len(START_ORDER))
+    ahead = _ahead(order[n:])  # the chapters that start later; a failure there only leaves their own compile to them
     with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(run_chapter, name, out, params): name for name in order}
         for f in as_completed(futures):
@@ -310,6 +347,8 @@ def run_chapters(names, out: Path, params: dict, workers: int | None = None) -> 
             except Exception as exc:  # the worker process itself died: the other chapters still finish
                 ok, msg = False, f"{futures[f]}: FAILED: {type(exc).__name__}: {exc}"
             record(futures[f], ok, msg)
+    if ahead is not None:
+        ahead.join()
     return [(name, done[name]) for name in names]
 
 
