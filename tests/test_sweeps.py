@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 import regen_suspension as rs
-from regen_suspension import design, sweeps
+from regen_suspension import design, paths, sweeps
 from regen_suspension.parameters import ParameterError
 
 SMALL = {"speed_kmh": [40.0, 60.0], "damper": "fixed_re", "re_ohm": [0.0, 50.0, 300.0], "length_m": 300.0}
@@ -187,6 +187,19 @@ def test_a_second_process_waits_for_a_cached_result_instead_of_computing_it(tmp_
     finally:
         assert proc.wait(timeout=60) == 0
     assert df["x"].tolist() == [42.0]
+
+
+def test_busy_says_whether_another_holder_computes_the_result(tmp_path):
+    """paths.busy: True only while a computing lock is held (flock: a second open file is another holder,
+    in this process too), never when the result is there."""
+    path = tmp_path / "probe.pkl"
+    assert not paths.busy(path)  # no lock file yet
+    with paths.computing(path):
+        assert paths.busy(path)
+    assert not paths.busy(path)  # released
+    with paths.computing(path):
+        path.write_bytes(b"done")
+        assert not paths.busy(path)  # the file is there: nothing to wait for
 
 
 def test_headline_metrics_are_the_speed_sweep_numbers():

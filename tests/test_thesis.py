@@ -22,6 +22,25 @@ def table(studies):
     return thesis.comparison_table(studies)
 
 
+def test_the_prefetched_seed_sweeps_are_the_ones_the_studies_load(tmp_path, monkeypatch):
+    """studies() in a second process computes the shape studies' sweeps while the first one computes: they
+    are worth it only if they are the sweeps the studies then ask for. On a small study: after the prefetch,
+    building the studies writes no speed sweep of its own (every one is loaded), and the loaded sweeps are
+    the computed ones."""
+    monkeypatch.setenv("REGEN_CACHE_DIR", str(tmp_path))
+    kw = dict(speeds_kmh=(30.0,), road_length_m=200.0, seeds=(2008, 2009))
+    assert thesis.prefetch_seed_sweeps(("band_level",), ("continuous_symmetric",), **kw) == 2
+    files = set(tmp_path.glob("speed-sweep-*.pkl"))
+    assert len(files) == 2
+    st = thesis.Studies(sine_freqs_hz=(1.0,), stand_in="band_level", dampers=("continuous_symmetric",),
+                        with_car=False, **kw)
+    assert set(tmp_path.glob("speed-sweep-*.pkl")) == files
+    fresh = rs.speed_sweep([30.0], [st.city.with_(seed=2009), st.offroad.with_(seed=2009)], ["continuous_symmetric"],
+                           generator=rs.thesis_generator())
+    np.testing.assert_array_equal(st.speed_by_seed.xs(2009, level="seed")["rms_acc_mps2"].to_numpy(),
+                                  fresh["rms_acc_mps2"].to_numpy())
+
+
 def test_every_quoted_number_has_a_workbook_value(table):
     tv = thesis.thesis_values()
     assert list(table.index) == list(tv.index)

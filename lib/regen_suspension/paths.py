@@ -147,6 +147,28 @@ def computing(path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def busy(path) -> bool:
+    """True while another process computes the cached result at ``path`` (holds its :func:`computing` lock).
+
+    Never waits. False where the file is there already, or where locking is not available.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return False
+    path = Path(path)
+    lock = Path(f"{path}.lock")
+    if path.is_file() or not lock.is_file():
+        return False
+    with open(lock, "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return False
+
+
 def cached_pickle(path, compute, keep=lambda result: True):
     """The object pickled at ``path``, or ``compute()`` kept there when ``keep(result)`` is true.
 

@@ -22,7 +22,7 @@ from . import dampers as D
 from .metrics import road_psds, steady_window
 from .parameters import (ParameterError, generator_report, natural_frequencies_hz, thesis_circuit, thesis_generator,
                          thesis_vehicle)
-from .paths import cache_dir, cached_pickle, source_key
+from .paths import busy, cache_dir, cached_pickle, source_key
 from .roads import (DEFAULT_STAND_IN, STAND_INS, SineRoad, check_stand_in, city_road, city_road_fit, data_dir,
                     ensemble_seeds, offroad_road)
 from .simulation import simulate
@@ -51,6 +51,34 @@ def crossover_speed(speeds, a, b) -> float:
         if d[k - 1] < 0.0 <= d[k]:
             return float(s[k - 1] + (s[k] - s[k - 1]) * (-d[k - 1]) / (d[k] - d[k - 1]))
     return math.nan
+
+
+def seed_sweep(speeds_kmh, city, offroad, dampers) -> pd.DataFrame:
+    """One seed's speed sweep of :class:`Studies` (both roads, ``dampers``), through the sweep cache."""
+    return speed_sweep(list(speeds_kmh), [city, offroad], list(dampers), generator=thesis_generator(), cache=True)
+
+
+def prefetch_seed_sweeps(stand_ins=None, dampers=None, speeds_kmh=SPEEDS_KMH, road_length_m: float | None = None,
+                         seeds=None) -> int:
+    """Compute into the sweep cache the per-seed sweeps that :class:`Studies` of ``stand_ins`` will ask for.
+
+    The defaults are the road-shape studies of :func:`studies`: :data:`SHAPE_ROADS`, :data:`SHAPE_DAMPERS`.
+
+    The last stand-in's last seed first: the reverse of the order the studies take them, so a process
+    that helps another one compute :func:`studies` (see there) meets it only once, and each sweep is
+    computed once (under its own lock, :func:`~regen_suspension.paths.computing`); the studies load them.
+    Returns how many sweeps were asked for.
+    """
+    n = 0
+    dampers = SHAPE_DAMPERS if dampers is None else dampers
+    for stand_in in reversed(tuple(SHAPE_ROADS if stand_ins is None else stand_ins)):
+        city = city_road(length_m=road_length_m, stand_in=stand_in)
+        offroad = offroad_road(length_m=road_length_m, stand_in=stand_in)
+        for sd in reversed(tuple(ensemble_seeds(stand_in) if seeds is None else seeds)):
+            seed_sweep(tuple(float(v) for v in speeds_kmh), city.with_(seed=int(sd)), offroad.with_(seed=int(sd)),
+                       dampers)
+            n += 1
+    return n
 
 
 class Studies:
@@ -90,7 +118,7 @@ class Studies:
         per, psd, car = {}, {}, {}
         for sd in self.seeds:
             c, o = self.city.with_(seed=sd), self.offroad.with_(seed=sd)
-            per[sd] = speed_sweep(self.speeds, [c, o], list(dampers), generator=g, cache=True)  # 03's sweep on 2008
+            per[sd] = seed_sweep(self.speeds, c, o, dampers)  # 03's sweep on 2008
             psd[sd] = pd.concat({n: road_psds(simulate(c, D.damper(n), 50.0))
                                  for n in ("discontinuous_asymmetric", "continuous_symmetric")}, axis=1)
             if with_car:
@@ -218,7 +246,12 @@ def studies(cache: bool = True, stand_in: str = DEFAULT_STAND_IN) -> Studies:
         comparison_table(st)  # kept with the studies, so every notebook reads it instead of recomputing it
         return st
 
-    return cached_pickle(cache_dir() / f"studies-{check_stand_in(stand_in)}-{source_key()}.pkl", compute)
+    path = cache_dir() / f"studies-{check_stand_in(stand_in)}-{source_key()}.pkl"
+    if stand_in == DEFAULT_STAND_IN and busy(path):
+        # another process computes them (make run's first two chapters ask at once): instead of waiting idle, this
+        # one computes the road-shape studies' sweeps, the last first, which that process then loads
+        prefetch_seed_sweeps()
+    return cached_pickle(path, compute)
 
 
 #: roads besides the default stand-in that meet the four calibration numbers: the band-level road (another PSD
