@@ -16,7 +16,11 @@ what is allowed.
 
 The chapters are independent, so two run at once (``--workers``, default: the cores, at most
 two), each in its own process and kernel, the longest first: about a third less wall time than one
-after another on two cores (142 s against 206 s with warm caches, measured).
+after another on two cores (142 s against 206 s with warm caches, measured). With empty caches the
+first two chapters start with the same quarter-car compile, and one of them waits for the other's
+comparison studies: the waiting core compiles the later chapters' vehicle kernels meanwhile
+(:func:`compile_ahead`) and computes the studies' road-shape sweeps (:func:`regen_suspension.thesis.studies`).
+A cold ``make run`` from a fresh clone (``.venv`` made first): 215 s before those two, 165 s after.
 
 Each notebook writes its figures and tables into a staging folder; only when
 it finishes are they moved into place (replacing that notebook's previous set,
