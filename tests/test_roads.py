@@ -1,5 +1,8 @@
 """Roads: PSD round trip, variance, seeds, same road at every speed, measured profiles."""
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -258,3 +261,27 @@ def test_the_bumpy_road_refuses_bad_bumps_and_a_right_track_it_cannot_build():
             _bumpy(**bad)
     with pytest.raises(rs.ParameterError, match="coherence = 'identical'"):
         tracks.TrackPair.random(_bumpy(), 1.5, "isotropic")
+
+
+def test_a_road_is_the_same_to_the_bit_whichever_simd_code_numpy_chose():
+    """numpy's float64 power, log and exp differ in the last bit between its AVX-512 code and the C library
+    (which its code for other CPUs is), and a bit of the road moves the metrics that hang on mode switches
+    by up to 1e-4 (tests/test_step_rule.py). Every road and a full car's four tracks, built here and in a
+    process where numpy may not use AVX-512, must be the same arrays."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    if not __cpu_features__.get("AVX512_SKX"):
+        pytest.skip("numpy uses no AVX-512 code on this CPU: both processes would run the same code")
+    code = ("import hashlib, regen_suspension as rs\n"
+            "from regen_suspension.simulation import prepare_case\n"
+            "for road in (rs.city_road(), rs.offroad_road(), rs.city_road(stand_in='band_level'),"
+            " rs.city_road(stand_in='bumpy'), rs.iso8608_road('C')):\n"
+            "    xo, vo = prepare_case(road, rs.conventional(), 50.0, 5.0).inputs()\n"
+            "    print(hashlib.sha1(xo.tobytes() + vo.tobytes()).hexdigest())\n"
+            "xo, vo = prepare_case(rs.city_road(), rs.conventional(), 50.0, 5.0, vehicle=rs.vehicles.thesis_car()).inputs()\n"
+            "print(hashlib.sha1(xo.tobytes() + vo.tobytes()).hexdigest())  # the right tracks too\n")
+    env = {k: v for k, v in os.environ.items() if k != "NPY_DISABLE_CPU_FEATURES"}
+    here = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    avx2 = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env=env | {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}).stdout
+    assert len(here.split()) == 6 and here == avx2

@@ -135,6 +135,49 @@ class SineRoad(Road):
         return {"road": self.name, "amplitude_m": self.amplitude_m, "frequency_hz": self.frequency_hz}
 
 
+def libm(fn, *xs) -> np.ndarray:
+    """``fn``, a function of Python floats (``math.log``, ``lambda v: v**e``), of every element of ``xs``.
+
+    With several arrays, ``fn`` takes one element of each, broadcast as numpy broadcasts them.
+
+    That is the C library's result. numpy's float64 ``power``, ``log`` and ``exp`` are SIMD code that
+    numpy chooses by the CPU: on a machine with AVX-512 they differ from the C library in the last
+    bit, on one without it they are the C library's (measured on this project's machines). A road
+    built from them would differ by a bit between the two, and a bit of the road moves the metrics
+    that hang on where a mode switch falls by up to 1e-4 of themselves (the step-rule study's rows,
+    ``tests/test_step_rule.py``). The roads' band powers go through here instead; for the 10^4 bins of
+    a road it costs milliseconds.
+    """
+    if len(xs) == 1:
+        a = np.asarray(xs[0], float)
+        return np.fromiter((fn(float(v)) for v in a.ravel()), float, a.size).reshape(a.shape)
+    arrays = np.broadcast_arrays(*(np.asarray(x, float) for x in xs))
+    shape = arrays[0].shape
+    rows = zip(*(a.ravel().tolist() for a in arrays))
+    return np.fromiter((fn(*r) for r in rows), float, math.prod(shape)).reshape(shape)
+
+
+def power(x, e: float) -> np.ndarray:
+    """``x ** e`` for an array ``x`` and a number ``e``, the same on every machine.
+
+    numpy computes ``x ** e`` exactly for e = 2, 1, 0.5 and -1 (a square, a copy, a square root, a
+    reciprocal: IEEE operations, the same everywhere) and with its SIMD ``power`` otherwise; here the
+    others are the C library's (:func:`libm`).
+    """
+    e = float(e)
+    a = np.asarray(x, float)
+    exact = {2.0: lambda: a * a, 1.0: lambda: a.copy(), 0.5: lambda: np.sqrt(a), -1.0: lambda: 1.0 / a}
+    return exact[e]() if e in exact else libm(lambda v: v**e, a)
+
+
+def geomspace(start: float, stop: float, num: int) -> np.ndarray:
+    """``np.geomspace(start, stop, num)`` for positive ends, its steps the C library's (:func:`libm`)."""
+    y = np.linspace(math.log10(start), math.log10(stop), num)
+    out = libm(lambda v: 10.0**v, y)  # numpy's: 10 ** linspace of the log10s
+    out[0], out[-1] = start, stop
+    return out
+
+
 @dataclass(frozen=True)
 class RandomRoad(Road):
     """Random road from the PSD ``Gd(n) = road_factor Gd(n0) (n/n0)^-w``, optionally with a break.
@@ -228,7 +271,7 @@ class RandomRoad(Road):
         safe = np.where(n > 0, n, np.nan)
         g = np.zeros(np.shape(n))
         for lo, hi, level, nr, w in self._pieces():
-            g = np.where((n >= lo) & (n <= hi), level * (safe / nr) ** (-w), g)
+            g = np.where((n >= lo) & (n <= hi), level * power(safe / nr, -w), g)
         return g
 
     def variance_m2(self) -> float:
@@ -236,15 +279,19 @@ class RandomRoad(Road):
         return float(self.band_integral(self.n_min_cpm, self.n_max_cpm))
 
     def band_integral(self, lo_cpm, hi_cpm):
-        """Integral of Gd from lo to hi (arrays, cycles/m), clipped to the band, m^2."""
+        """Integral of Gd from lo to hi (arrays, cycles/m), clipped to the band, m^2.
+
+        The logarithms and powers are the C library's (:func:`libm`): the road's coefficients are these
+        integrals, so a road is the same to the last bit on every machine.
+        """
         total = 0.0
         for a_lo, a_hi, level, nr, w in self._pieces():
             lo = np.clip(np.asarray(lo_cpm, float), a_lo, a_hi)
             hi = np.clip(np.asarray(hi_cpm, float), a_lo, a_hi)
             if abs(w - 1.0) < 1e-12:
-                total = total + level * nr * np.log(hi / lo)
+                total = total + level * nr * libm(math.log, hi / lo)
             else:
-                total = total + level * nr**w * (hi ** (1 - w) - lo ** (1 - w)) / (1 - w)
+                total = total + level * nr**w * (power(hi, 1 - w) - power(lo, 1 - w)) / (1 - w)
         return total
 
     @functools.cached_property
@@ -465,7 +512,7 @@ def bump_spectrum(n_cpm, length_m=BUMPS["length_m"]):
 
 @functools.lru_cache(maxsize=16)
 def _bump_grid(psd_road: RandomRoad, per_km: float, share: float, lengths: tuple):
-    n = np.geomspace(psd_road.n_min_cpm, psd_road.n_max_cpm, 8001)
+    n = geomspace(psd_road.n_min_cpm, psd_road.n_max_cpm, 8001)
     unit = bump_spectrum(n, lengths)  # per (bump per m) and per m^2 of height^2
     lam = per_km / 1000.0
     h2 = share / (lam * float(np.max(unit / psd_road.psd(n))))

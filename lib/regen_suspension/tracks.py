@@ -33,7 +33,8 @@ import numpy as np
 from scipy import special
 
 from .parameters import ParameterError, check_positive
-from .roads import MeasuredRoad, ProfileError, RandomRoad, Road, SineRoad, _column_unit, iso8608_class_of
+from .roads import (MeasuredRoad, ProfileError, RandomRoad, Road, SineRoad, _column_unit, iso8608_class_of, libm,
+                    power)
 
 #: (Omega_p in rad/m, p, a) of :func:`ammon_coherence` for the ISO 8608 classes, w = 2 (Löhe and
 #: Zehelein 2005). Classes F to H have none: no measured coherence of such roads was published.
@@ -82,7 +83,7 @@ def ammon_coherence(n_cpm, track_m: float, omega_p_radpm: float, p: float, a: fl
     """
     b = check_positive("track_m", track_m, "distance between the left and right tracks, m")
     omega = 2.0 * math.pi * np.asarray(n_cpm, float)
-    return (1.0 + (omega * b**a / omega_p_radpm) ** waviness) ** (-p)
+    return power(1.0 + power(omega * b**a / omega_p_radpm, waviness), -p)
 
 
 def ammon_params(road: RandomRoad, model: str = "ammon") -> tuple[float, float, float, float]:
@@ -118,7 +119,7 @@ def isotropic_ratio(n_cpm, track_m: float, waviness) -> np.ndarray:
     out = np.ones(n.shape)
     pos = a > 0
     ap, nup = a[pos], nu[pos]
-    out[pos] = 2.0 ** (1.0 - nup) * ap**nup * special.kv(nup, ap) / special.gamma(nup)
+    out[pos] = libm(lambda v: 2.0**v, 1.0 - nup) * libm(lambda u, v: u**v, ap, nup) * special.kv(nup, ap) / special.gamma(nup)
     return np.nan_to_num(out, nan=0.0)  # kv underflows to 0 far out: no coherence left
 
 
@@ -155,16 +156,16 @@ def isotropic_ratio_two_slope(road: RandomRoad, n_cpm, track_m: float, nodes: in
         return out
     nn = n[below][:, None]
     x, wts = np.polynomial.legendre.leggauss(nodes)
-    tb = np.arccosh(nb / nn)
+    tb = libm(math.acosh, nb / nn)
     t = 0.5 * tb * (x + 1.0)  # nodes on [0, t_b] for every n
-    k = nn * np.cosh(t)
+    k = nn * libm(math.cosh, t)
     xb = np.sqrt(np.clip(1.0 - (k / nb) ** 2, 0.0, 1.0))  # tanh(u_b)
-    ds = (w1 * a1 * k ** (-w1 - 1) * _sech_power_integral(w1 + 1, xb)
-          - w2 * a2 * k ** (-w2 - 1) * _sech_power_integral(w2 + 1, xb)) / math.pi
-    m = nn * np.sinh(t)
+    ds = (w1 * a1 * power(k, -w1 - 1) * _sech_power_integral(w1 + 1, xb)
+          - w2 * a2 * power(k, -w2 - 1) * _sech_power_integral(w2 + 1, xb)) / math.pi
+    m = nn * libm(math.sinh, t)
     corr = 2.0 * np.sum(0.5 * tb * wts * ds * np.cos(2.0 * math.pi * m * b) * k, axis=1)  # dm = k dt
-    g1 = a1 * n[below] ** (-w1)
-    g2 = a2 * n[below] ** (-w2)
+    g1 = a1 * power(n[below], -w1)
+    g2 = a2 * power(n[below], -w2)
     out[below] = (g2 * out[below] + corr) / g1
     return out
 
@@ -210,7 +211,7 @@ class RightTrack(RandomRoad):
         rho = coherence_ratio(self, n, self.track_m, self.coherence)
         rng = np.random.default_rng([int(self.seed), 1])  # a stream independent of the left track's
         sign = np.where(rng.random(left.size) < 0.5, -1.0, 1.0)
-        return left * np.exp(1j * sign * np.arccos(np.clip(rho, -1.0, 1.0)))
+        return left * np.exp(1j * sign * libm(math.acos, np.clip(rho, -1.0, 1.0)))
 
     @classmethod
     def beside(cls, left: RandomRoad, track_m: float, coherence: str = "isotropic") -> "RightTrack":
