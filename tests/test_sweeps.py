@@ -202,6 +202,36 @@ def test_busy_says_whether_another_holder_computes_the_result(tmp_path):
         assert not paths.busy(path)  # the file is there: nothing to wait for
 
 
+def test_the_results_cache_keeps_the_recently_used_within_its_cap(tmp_path, monkeypatch):
+    """Every edit of the package keys new results: past REGEN_CACHE_MB the least recently used go, where a
+    load counts as a use; the result just written stays."""
+    import os
+
+    monkeypatch.setenv("REGEN_CACHE_MB", "2.5")
+    blob = np.zeros(125_000)  # 1 MB pickled
+
+    def put(name):
+        return paths.cached_pickle(tmp_path / f"{name}.pkl", lambda: blob.copy())
+
+    def never():
+        raise AssertionError("computed although the file is kept")
+
+    put("a")
+    put("b")
+    assert {f.name for f in tmp_path.glob("*.pkl")} == {"a.pkl", "b.pkl"}  # 2 MB: within the cap
+    os.utime(tmp_path / "a.pkl", (1000.0, 1000.0))  # a was written first
+    os.utime(tmp_path / "b.pkl", (2000.0, 2000.0))
+    assert paths.cached_pickle(tmp_path / "a.pkl", never).size == blob.size  # ... and then used again
+    put("c")  # 3 MB: the least recently used, b, goes
+    assert {f.name for f in tmp_path.glob("*.pkl")} == {"a.pkl", "c.pkl"}
+    monkeypatch.setenv("REGEN_CACHE_MB", "0.5")  # below one result: all but the one just written
+    put("d")
+    assert {f.name for f in tmp_path.glob("*.pkl")} == {"d.pkl"}
+    monkeypatch.setenv("REGEN_CACHE_MB", "lots")
+    with pytest.raises(ValueError, match="REGEN_CACHE_MB = 'lots'"):
+        paths.cache_mb()
+
+
 def test_headline_metrics_are_the_speed_sweep_numbers():
     city, off = rs.city_road(length_m=300.0), rs.offroad_road(length_m=300.0)
     h = sweeps.headline_metrics({"city": city, "offroad": off}, "continuous_symmetric", 50.0)

@@ -6,7 +6,8 @@
 * :func:`runs_dir` - ``runs/`` of the repository (``REGEN_RUNS_DIR`` overrides): every figure under
   ``runs/figures``, every table as CSV directly in ``runs/``.
 * :func:`cache_dir` - ``runs/.cache`` (``REGEN_CACHE_DIR`` overrides): results kept between runs,
-  keyed by :func:`source_key`. The compiled code lives apart, under ``runs/.cache/compiled/<code key>``
+  keyed by :func:`source_key`; past :data:`CACHE_MB` of them the least recently used go
+  (:func:`prune_results`). The compiled code lives apart, under ``runs/.cache/compiled/<code key>``
   (:mod:`regen_suspension.jit_cache`).
 * :func:`output_dir` - a notebook's ``out_dir`` parameter resolved: ``""`` is :func:`runs_dir`, a
   relative path is taken from the repository root, never from the notebook's folder.
@@ -169,11 +170,64 @@ def busy(path) -> bool:
     return False
 
 
+#: results kept in :func:`cache_dir`, MB (``REGEN_CACHE_MB`` overrides). Every edit of the package is a new key,
+#: and one ``make run`` keeps about 15 MB (13 of them the comparison studies): past this, the least recently
+#: used results are removed (:func:`prune_results`)
+CACHE_MB = 1000.0
+
+
+def cache_mb() -> float:
+    """:data:`CACHE_MB`, or ``REGEN_CACHE_MB`` where it is set (a number > 0)."""
+    text = os.environ.get("REGEN_CACHE_MB", "")
+    if not text:
+        return CACHE_MB
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0.0:
+        raise ValueError(f"REGEN_CACHE_MB = {text!r}: must be a number of MB > 0")
+    return value
+
+
+def prune_results(folder, cap_mb: float | None = None, spare=None) -> list[Path]:
+    """Remove the least recently used results (``*.pkl`` in ``folder``) until they take at most ``cap_mb``.
+
+    A result's last use is its modification time: :func:`cached_pickle` sets it when it loads one.
+    ``spare`` (a path) is never removed: the result just written. Sweep checkpoints (folders), the
+    compiled code and the empty lock files stay. Returns the removed files.
+    """
+    cap = (cache_mb() if cap_mb is None else float(cap_mb)) * 1e6
+    files = []
+    for f in Path(folder).glob("*.pkl"):
+        try:
+            st = f.stat()
+        except FileNotFoundError:  # removed by another process meanwhile
+            continue
+        files.append((st.st_mtime, st.st_size, f))
+    total = sum(size for _, size, _ in files)
+    removed = []
+    for _, size, f in sorted(files, key=lambda item: item[0]):
+        if total <= cap:
+            break
+        if spare is not None and f == Path(spare):
+            continue
+        try:
+            f.unlink()
+        except FileNotFoundError:
+            pass
+        total -= size
+        removed.append(f)
+    return removed
+
+
 def cached_pickle(path, compute, keep=lambda result: True):
     """The object pickled at ``path``, or ``compute()`` kept there when ``keep(result)`` is true.
 
     A damaged or foreign file is computed again, never trusted. While this process computes,
-    another one asking for the same ``path`` waits for the file (:func:`computing`).
+    another one asking for the same ``path`` waits for the file (:func:`computing`). A loaded file
+    is marked used (its modification time), and a new one is kept within :data:`CACHE_MB`
+    (:func:`prune_results`).
     """
     path = Path(path)
 
@@ -181,9 +235,12 @@ def cached_pickle(path, compute, keep=lambda result: True):
         if path.is_file():
             try:
                 with open(path, "rb") as fh:
-                    return True, pickle.load(fh)
+                    result = pickle.load(fh)
             except Exception:
-                pass
+                return False, None
+            with contextlib.suppress(OSError):
+                os.utime(path)  # its last use, for prune_results
+            return True, result
         return False, None
 
     found, result = stored()
@@ -195,6 +252,7 @@ def cached_pickle(path, compute, keep=lambda result: True):
             result = compute()
             if keep(result):
                 write_atomic(path, pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
+                prune_results(path.parent, spare=path)
     return result
 
 
