@@ -148,13 +148,9 @@ def libm(fn, *xs) -> np.ndarray:
     ``tests/test_step_rule.py``). The roads' band powers go through here instead; for the 10^4 bins of
     a road it costs milliseconds.
     """
-    if len(xs) == 1:
-        a = np.asarray(xs[0], float)
-        return np.fromiter((fn(float(v)) for v in a.ravel()), float, a.size).reshape(a.shape)
     arrays = np.broadcast_arrays(*(np.asarray(x, float) for x in xs))
     shape = arrays[0].shape
-    rows = zip(*(a.ravel().tolist() for a in arrays))
-    return np.fromiter((fn(*r) for r in rows), float, math.prod(shape)).reshape(shape)
+    return np.fromiter(map(fn, *(a.ravel().tolist() for a in arrays)), float, math.prod(shape)).reshape(shape)
 
 
 def power(x, e: float) -> np.ndarray:
