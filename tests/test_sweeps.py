@@ -219,9 +219,10 @@ def test_the_results_cache_keeps_the_recently_used_within_its_cap(tmp_path, monk
     put("a")
     put("b")
     assert {f.name for f in tmp_path.glob("*.pkl")} == {"a.pkl", "b.pkl"}  # 2 MB: within the cap
-    os.utime(tmp_path / "a.pkl", (1000.0, 1000.0))  # a was written first
+    os.utime(tmp_path / "a.pkl", (1000.0, 1000.0))  # a was written and used first
     os.utime(tmp_path / "b.pkl", (2000.0, 2000.0))
     assert paths.cached_pickle(tmp_path / "a.pkl", never).size == blob.size  # ... and then used again
+    assert (tmp_path / "a.pkl").stat().st_mtime == 1000.0  # a use is not a write
     put("c")  # 3 MB: the least recently used, b, goes
     assert {f.name for f in tmp_path.glob("*.pkl")} == {"a.pkl", "c.pkl"}
     monkeypatch.setenv("REGEN_CACHE_MB", "0.5")  # below one result: all but the one just written

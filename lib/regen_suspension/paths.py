@@ -21,6 +21,7 @@ import math
 import os
 import pickle
 import tempfile
+import time
 from importlib import metadata
 from pathlib import Path
 
@@ -193,7 +194,8 @@ def cache_mb() -> float:
 def prune_results(folder, cap_mb: float | None = None, spare=None) -> list[Path]:
     """Remove the least recently used results (``*.pkl`` in ``folder``) until they take at most ``cap_mb``.
 
-    A result's last use is its modification time: :func:`cached_pickle` sets it when it loads one.
+    A result's last use is its access time: :func:`cached_pickle` sets it when it loads one (the
+    modification time stays the time it was written).
     ``spare`` (a path) is never removed: the result just written. Sweep checkpoints (folders), the
     compiled code and the empty lock files stay. Returns the removed files.
     """
@@ -204,7 +206,7 @@ def prune_results(folder, cap_mb: float | None = None, spare=None) -> list[Path]
             st = f.stat()
         except FileNotFoundError:  # removed by another process meanwhile
             continue
-        files.append((st.st_mtime, st.st_size, f))
+        files.append((max(st.st_atime_ns, st.st_mtime_ns), st.st_size, f))
     total = sum(size for _, size, _ in files)
     removed = []
     for _, size, f in sorted(files, key=lambda item: item[0]):
@@ -226,7 +228,7 @@ def cached_pickle(path, compute, keep=lambda result: True):
 
     A damaged or foreign file is computed again, never trusted. While this process computes,
     another one asking for the same ``path`` waits for the file (:func:`computing`). A loaded file
-    is marked used (its modification time), and a new one is kept within :data:`CACHE_MB`
+    is marked used (its access time), and a new one is kept within :data:`CACHE_MB`
     (:func:`prune_results`).
     """
     path = Path(path)
@@ -238,8 +240,8 @@ def cached_pickle(path, compute, keep=lambda result: True):
                     result = pickle.load(fh)
             except Exception:
                 return False, None
-            with contextlib.suppress(OSError):
-                os.utime(path)  # its last use, for prune_results
+            with contextlib.suppress(OSError):  # its last use, for prune_results; mtime: when it was written
+                os.utime(path, ns=(time.time_ns(), path.stat().st_mtime_ns))
             return True, result
         return False, None
 
