@@ -78,3 +78,20 @@ def test_damper_names():
         assert rs.damper(name).name == name
     with pytest.raises(rs.ParameterError, match="damper = 'bogus'"):
         rs.damper("bogus")
+
+
+def test_the_laws_tanh_is_the_c_librarys_to_a_few_ulp_compiled_and_plain():
+    """dampers._tanh (the (2.4.24)/(2.4.25) laws' tanh, faster than the C library's when compiled): within
+    5e-16 of math.tanh relative (2.3 ulp: the rounding of (1 - e) / (1 + e), whose numerator loses up to
+    two bits near |x| = 1/8; the series below it is exact to 1e-17), odd, and +-1 far out, in the plain
+    function and its compiled twin alike."""
+    from regen_suspension import dampers
+    from regen_suspension._twins import JIT
+
+    x = np.concatenate([np.linspace(-25.0, 25.0, 100_000), np.geomspace(1e-12, 0.5, 20_001), [0.125, 19.1]])  # no 0
+    want = np.array([math.tanh(v) for v in x])
+    for fn in (dampers._tanh, JIT["_tanh"]):
+        got = np.array([fn(v) for v in x])
+        assert np.max(np.abs(got - want) / np.abs(want)) < 5e-16
+        assert all(fn(-v) == -fn(v) for v in x[::97])
+        assert fn(30.0) == 1.0 and fn(-30.0) == -1.0 and fn(0.0) == 0.0 and math.isnan(fn(math.nan))
