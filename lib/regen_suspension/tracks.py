@@ -119,7 +119,8 @@ def isotropic_ratio(n_cpm, track_m: float, waviness) -> np.ndarray:
     out = np.ones(n.shape)
     pos = a > 0
     ap, nup = a[pos], nu[pos]
-    out[pos] = libm(lambda v: 2.0**v, 1.0 - nup) * libm(lambda u, v: u**v, ap, nup) * special.kv(nup, ap) / special.gamma(nup)
+    scale = libm(lambda v: 2.0**v, 1.0 - nup) * libm(lambda u, v: u**v, ap, nup)  # 2^(1 - nu) a^nu
+    out[pos] = scale * special.kv(nup, ap) / special.gamma(nup)
     return np.nan_to_num(out, nan=0.0)  # kv underflows to 0 far out: no coherence left
 
 
