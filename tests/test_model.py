@@ -262,7 +262,7 @@ def test_the_integrator_holds_modes_in_its_own_state_not_in_the_parameters():
     none = np.empty(0)
     status = integrator.run_one(P, np.ascontiguousarray(geo[:, :3]), case.inv_mass, case.n_body, case.dt_s,
                                 case.n_steps, none, none, case.sine, np.ascontiguousarray(geo[:, 3]), case.y0,
-                                case.rec_start, case.stride, out, case.width)
+                                case.rec_start, case.stride, out, case.width, none)
     assert status == -1
     modes = out.reshape(-1, case.width)[:, 11]
     assert np.count_nonzero(np.diff(modes)) > 4  # the run did switch (and locate) several times

@@ -371,7 +371,7 @@ def _substeps(x, uu, dt, mdl, out, ws):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start, stride, out, width):
+def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start, stride, out, width, y_end):
     """Integrate one case (any model) with RK4; return -1, or the step at which it diverged.
 
     Road input: wheel j's samples ``xo[j ns:(j + 1) ns]``, ``vo[...]`` on the half-step grid
@@ -384,6 +384,8 @@ def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start,
     order; that step is redone as SUBSTEPS smaller steps, with every jump located. The first
     stage of each step is also the record of the state it starts from, so recording costs no
     extra evaluation. ``out`` is the case's flat record buffer, ``width`` channels per row.
+    ``y_end``: the state after the last step goes there (an empty array: nowhere), so a run can
+    go on from it (:mod:`regen_suspension.streamed`).
     """
     mdl = (P, geo, inv_m, nb, np.zeros(P.shape[0], np.int64))
     nw = P.shape[0]
@@ -461,6 +463,8 @@ def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start,
             else:
                 u[j], w[j] = xo[j * ns + 2 * n_steps], vo[j * ns + 2 * n_steps]
         _record(out[r * width:(r + 1) * width], y, u, w, mdl)
+    if y_end.size == n:
+        y_end[:] = y
     return -1
 
 
@@ -479,7 +483,7 @@ def run_batch(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_a
             a, b = road_off[c], road_off[c + 1]
             status[c] = run_one(params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c], n_steps[c],
                                  xo_all[a:b], vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]), y0_all[y_off[c]:y_off[c + 1]],
-                                 rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]], widths[c])
+                                 rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]], widths[c], np.empty(0))
 
 
 def balance(costs, n_workers: int):

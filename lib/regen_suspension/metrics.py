@@ -399,6 +399,55 @@ def weighted_rms(acc_mps2, dt_s: float, weighting=None) -> float:
     return float(math.sqrt(np.sum(p * w2) / (n * big)))
 
 
+def _analog_sections(kind: str):
+    """The analog biquads ``(B0, B1, B2, A0, A1, A2)`` (in s) whose product is Wk or Wd (as :func:`wk_weighting`)."""
+    w1, w2 = 2 * np.pi * 0.4, 2 * np.pi * 100.0
+    q12 = 1 / math.sqrt(2)
+    w3 = w4 = 2 * np.pi * (12.5 if kind == "wk" else 2.0)
+    q4 = 0.63
+    out = [(1.0, 0.0, 0.0, 1.0, w1 / q12, w1 * w1),  # high-pass band limit
+           (0.0, 0.0, w2 * w2, 1.0, w2 / q12, w2 * w2),  # low-pass band limit
+           (0.0, w4 * w4 / w3, w4 * w4, 1.0, w4 / q4, w4 * w4)]  # a-v transition
+    if kind == "wk":  # upward step: (s^2 + w5/q5 s + w5^2) / (s^2 + w6/q6 s + w6^2)
+        w5, w6 = 2 * np.pi * 2.37, 2 * np.pi * 3.35
+        out.append((1.0, w5 / 0.91, w5 * w5, 1.0, w6 / 0.91, w6 * w6))
+    return out
+
+
+@functools.lru_cache(maxsize=32)
+def weighting_sections(kind: str, dt_s: float) -> np.ndarray:
+    """ISO 2631-1 Wk (``"wk"``) or Wd (``"wd"``) as a recursive filter at sample interval dt_s:
+    ``(road_pass.N_SECTIONS, 5)`` rows ``b0, b1, b2, a1, a2`` (an identity row pads Wd).
+
+    Each analog biquad of :func:`wk_weighting` / :func:`wd_weighting` by the bilinear transform,
+    pre-warped at its own pole frequency, so each section's gain is exact there and at 0 Hz; the
+    warping elsewhere is below 0.1 % up to 20 Hz at 1 kHz (0.25 % at 30 Hz) (``tests/test_streamed.py``).
+    """
+    if kind not in ("wk", "wd"):
+        raise ValueError(f"kind = {kind!r}: must be 'wk' or 'wd'")
+    out = np.zeros((road_pass.N_SECTIONS, 5))
+    out[:, 0] = 1.0
+    for k, (b0, b1, b2, a0, a1, a2) in enumerate(_analog_sections(kind)):
+        w0 = math.sqrt(a2 / a0)
+        kk = w0 / math.tan(w0 * dt_s / 2.0)  # s = kk (1 - 1/z) / (1 + 1/z), exact at w0
+        den = a0 * kk * kk + a1 * kk + a2
+        out[k] = [(b0 * kk * kk + b1 * kk + b2) / den, 2.0 * (b2 - b0 * kk * kk) / den,
+                  (b0 * kk * kk - b1 * kk + b2) / den, 2.0 * (a2 - a0 * kk * kk) / den,
+                  (a0 * kk * kk - a1 * kk + a2) / den]
+    return out
+
+
+def weighted_rms_recursive(x, dt_s: float, kind: str = "wk", skip: int = 0) -> float:
+    """Frequency-weighted RMS through the recursive filter (:func:`weighting_sections`), m/s^2.
+
+    The filter runs from the first sample; the mean square is taken from sample ``skip`` on (the
+    samples before let the filter settle). What a run reduced while it integrates reports
+    (:mod:`regen_suspension.streamed`); :func:`weighted_rms` weights the recorded window's spectrum.
+    """
+    return float(math.sqrt(road_pass.filtered_mean_square(np.ascontiguousarray(x, float),
+                                                          weighting_sections(kind, float(dt_s)), int(skip))))
+
+
 @functools.lru_cache(maxsize=32)
 def _weights_squared(n: int, dt_s: float):
     return wk_weighting(np.fft.rfftfreq(n, dt_s)) ** 2
@@ -451,14 +500,29 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     rec = rec[i0:]
     if rec.shape[0] < 16:
         raise ValueError(f"run of {run.t[-1]:g} s is too short for settle_s = {settle_s:g} s")
-    electrical = run.damper.is_electrical
-    jumps = _force_jumps(run)
-    terms, absent, zero_in_shunt = _power_term_rules(run)
+    c, zis = pass_inputs(run)
+    r = road_pass.sums(np.ascontiguousarray(rec), c, zis, np.ascontiguousarray(run.case.p, float))
+    return metrics_from_sums(r, weighted_rms(np.ascontiguousarray(rec[:, 2]), run.dt_s), run, energy)
+
+
+def pass_inputs(run):
+    """``(constants, zero_in_shunt)`` of the compiled pass (:mod:`regen_suspension.road_pass`) for a quarter-car
+    run, or anything with its ``damper``, ``vehicle``, ``generator`` and ``circuit``."""
+    _terms, _absent, zero_in_shunt = _power_term_rules(run)
     zis = np.zeros(road_pass.N_SIGNALS, np.bool_)
     for q, k in enumerate(POWER_TERMS):
         zis[q] = zero_in_shunt(k)
-    c = road_pass.constants(run.vehicle, run.generator, run.circuit, electrical, jumps)
-    r = road_pass.sums(np.ascontiguousarray(rec), c, zis, np.ascontiguousarray(run.case.p, float))
+    return road_pass.constants(run.vehicle, run.generator, run.circuit, run.damper.is_electrical, _force_jumps(run)), zis
+
+
+def metrics_from_sums(r, wk_rms: float, run, energy: bool = True) -> pd.Series:
+    """:func:`road_metrics` from the pass's result vector ``r`` (``road_pass.R_*``) and the Wk-weighted RMS.
+
+    ``run``: the run, or anything with its ``damper``, ``vehicle``, ``generator``, ``circuit`` and
+    ``params`` (:mod:`regen_suspension.streamed` reduces a run without keeping it).
+    """
+    jumps = _force_jumps(run)
+    terms, absent, _zero = _power_term_rules(run)
     n = r[road_pass.R_N]
     intervals = n - 1
 
@@ -476,7 +540,7 @@ def road_metrics(run, settle_s: float = 2.0, energy: bool = True) -> pd.Series:
     rms_td = math.sqrt(r[road_pass.R_TD2] / n)
     out = {
         "rms_acc_mps2": rms_acc,
-        "wk_rms_acc_mps2": weighted_rms(np.ascontiguousarray(rec[:, 2]), run.dt_s),
+        "wk_rms_acc_mps2": float(wk_rms),
         "rms_z_m": math.sqrt(r[road_pass.R_Z_DEV2] / n),
         "rms_zdot_mps": math.sqrt(r[road_pass.R_ZD2] / n),
         "max_abs_z_m": float(r[road_pass.R_MAX_Z]),

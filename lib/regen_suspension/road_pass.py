@@ -250,125 +250,347 @@ def _crossing_share(a, b, zs, on):
     return th
 
 
+#: the fixed range of Zdot over which the controller's switch velocities are found before a run, m/s
+#: (:func:`switch_grid`); a run whose Zdot leaves it is flagged (``T_BEYOND``) and reduced from its records
+ZD_LIMIT = 5.0
+ZD_POINTS = 10001  # 1 mm/s pitch over the range, then bisection to ~1e-13 m/s (as metrics.charging_split's grid)
+
+# the state of a stream (:func:`stream_state`): the result vector (``R_*``), then these
+(T_ROWS, T_NEXT, T_ACC0, T_Z0, T_SA1, T_SA2, T_SZ1, T_SZ2, T_MPREV, T_BEYOND) = range(N_RESULTS, N_RESULTS + 10)
+T_S1 = T_BEYOND + 1  # the signals' sums over the rows (every row weight 1), then of their squares
+T_S2 = T_S1 + N_SIGNALS
+T_CORR = T_S2 + N_SIGNALS  # the intervals' corrections to the trapezoid: of each signal, then of its square
+T_FIRST = T_CORR + 2 * N_SIGNALS  # the first row's signals
+T_WK2 = T_FIRST + N_SIGNALS  # a stream's Wk-weighted acceleration squared, summed (:func:`absorb`)
+N_STATE = T_WK2 + 1
+CARRY = 5  #: rows a stream keeps from one chunk for the next: a located switch reads two before and three after
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def switch_grid(p, charging, lo, hi):
+    """``(zs, on)``: the controller's switch velocities over [lo, hi] (m/s) and which stretch charges.
+
+    ``on[q]``: the stretch of the Zdot axis below ``zs[q]`` (above the last for ``q = zs.size``) charges.
+    A stream finds them once, before its run, over +-:data:`ZD_LIMIT`, so the intervals can be cut as
+    the records arrive (the records' own range is known only at their end). The grid's pitch is at
+    most that of :data:`ZD_POINTS` over the limit. No switch where nothing charges.
+    """
+    if not charging:
+        return np.empty(0), np.zeros(1, np.bool_)
+    n = max(ZD_POINTS, int(math.ceil((hi - lo) / (2.0 * ZD_LIMIT) * (ZD_POINTS - 1))) + 1)
+    zs = mode_transitions(lo, hi, p, n)
+    on = np.zeros(zs.size + 1, np.bool_)
+    for q in range(zs.size + 1):
+        a = lo if q == 0 else zs[q - 1]
+        b = hi if q == zs.size else zs[q]
+        on[q] = _controller_jit(0.5 * (a + b), p)[0] == L.MODE_CHARGING
+    return zs, on
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def stream_state():
+    """A new stream's state: nothing seen yet."""
+    st = np.zeros(N_STATE)
+    st[R_MAX_Z] = 0.0
+    st[R_PEAK_RE] = -math.inf
+    return st
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def feed(buf, lo, nrows, g0, final, st, c, zero_in_shunt, p, zs, on):
+    """Feed rows ``buf[lo:nrows]`` (14 channels, global row numbers ``g0 + index``) into stream ``st``.
+
+    ``buf[:lo]`` are the rows carried from the previous feed (at most :data:`CARRY`). Each new row
+    goes into the plain sums at once; an interval is reduced when the three rows after it have come
+    (a located switch's one-sided quadratics), and the last ones when ``final``. ``c``:
+    :func:`constants`; ``zero_in_shunt[s]``: signal s vanishes in shunt; ``p``: the wheel's parameter
+    vector; ``zs``, ``on``: :func:`switch_grid`. Call :func:`finish` after the final feed.
+    """
+    x = np.empty(N_SIGNALS)
+    for q in range(lo, nrows):
+        row = buf[q]
+        g = g0 + q
+        z = row[_XS] - row[_XU]
+        if g == 0:  # the moments about the first sample: one pass, no cancellation
+            st[T_ACC0] = row[_AS]
+            st[T_Z0] = z
+        da = row[_AS] - st[T_ACC0]
+        st[T_SA1] += da
+        st[T_SA2] += da * da
+        dz = z - st[T_Z0]
+        st[T_SZ1] += dz
+        st[T_SZ2] += dz * dz
+        zd = row[_VS] - row[_VU]
+        if not abs(zd) < ZD_LIMIT:
+            st[T_BEYOND] = 1.0
+        st[R_ZD2] += zd * zd
+        st[R_MAX_Z] = max(st[R_MAX_Z], abs(z))
+        td = row[_TY] - c[C_W]
+        st[R_TD2] += td * td
+        e = row[_F] - row[_TG]
+        st[R_ERR2] += e * e
+        st[R_TARGET2] += row[_TG] * row[_TG]
+        if row[_RE] == row[_RE] and row[_RE] > st[R_PEAK_RE]:
+            st[R_PEAK_RE] = row[_RE]
+        m_cur = _margin(row, c)
+        if g > 0:  # metrics.positive_time_fraction of the contact margin
+            m_prev = st[T_MPREV]
+            if m_prev > 0.0 and m_cur > 0.0:
+                st[R_LIFTOFF] += 1.0
+            elif (m_prev > 0.0) != (m_cur > 0.0):
+                st[R_LIFTOFF] += max(max(m_prev, m_cur), 0.0) / (abs(m_prev) + abs(m_cur) + 1e-300)
+        st[T_MPREV] = m_cur
+        _signals_inline(row, c, x)
+        for s in range(N_SIGNALS):
+            st[T_S1 + s] += x[s]
+            st[T_S2 + s] += x[s] * x[s]
+        if g == 0:
+            for s in range(N_SIGNALS):
+                st[T_FIRST + s] = x[s]
+    st[T_ROWS] = g0 + nrows
+    if not (c[C_ELECTRICAL] > 0.0 and c[C_CHARGING] > 0.0):  # no interval charges: every one is a trapezoid
+        return
+    rec = buf[:nrows]
+    last = nrows - 2 if final else nrows - 4  # the last interval (local) whose rows have all come
+    k0 = int(st[T_NEXT]) - g0
+    jumps = c[C_JUMPS] > 0.0
+    for q in range(k0, last + 1):
+        _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps)
+    st[T_NEXT] = g0 + max(k0, last + 1)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps):
+    """The charging share of interval q of ``rec`` and its correction to the trapezoid (see :func:`segment`)."""
+    ca = rec[q, _MODE] == L.MODE_CHARGING
+    cb = rec[q + 1, _MODE] == L.MODE_CHARGING
+    th = 0.5 * ((1.0 if ca else 0.0) + (1.0 if cb else 0.0))
+    a = rec[q, _VS] - rec[q, _VU]
+    b = rec[q + 1, _VS] - rec[q + 1, _VU]
+    lo_ab, hi_ab = min(a, b), max(a, b)
+    for z in zs:
+        if lo_ab < z < hi_ab:
+            th = _crossing_share(a, b, zs, on)
+            break
+    phi = _located_phi(rec, q, p) if (jumps and ca != cb) else -1.0
+    if phi >= 0.0:
+        th = phi if ca else 1.0 - phi
+    st[R_THETA] += th
+    if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
+        return  # the trapezoid, already summed
+    xa = np.empty(N_SIGNALS)
+    xb = np.empty(N_SIGNALS)
+    signals(rec[q], c, xa)
+    signals(rec[q + 1], c, xb)
+    for s in range(N_SIGNALS):
+        zis = zero_in_shunt[s]
+        st[T_CORR + s] += segment(xa[s], xb[s], ca, cb, th, zis) - 0.5 * (xa[s] + xb[s])
+        st[T_CORR + N_SIGNALS + s] += (segment(xa[s] * xa[s], xb[s] * xb[s], ca, cb, th, zis)
+                                       - 0.5 * (xa[s] * xa[s] + xb[s] * xb[s]))
+    if phi >= 0.0:  # a located switch: a trapezoid on each side of it, up to its one-sided limits
+        v = np.empty((6, N_SIGNALS))
+        for m in range(6):
+            signals(rec[q - 2 + m], c, v[m])
+        for s in range(N_SIGNALS):
+            zis = zero_in_shunt[s]
+            st[T_CORR + s] += (located_interval(v[0, s], v[1, s], v[2, s], v[3, s], v[4, s], v[5, s], phi)
+                               - segment(v[2, s], v[3, s], ca, cb, th, zis))
+            w0, w1, w2, w3, w4, w5 = (v[0, s] ** 2, v[1, s] ** 2, v[2, s] ** 2, v[3, s] ** 2, v[4, s] ** 2,
+                                      v[5, s] ** 2)
+            st[T_CORR + N_SIGNALS + s] += (located_interval(w0, w1, w2, w3, w4, w5, phi)
+                                           - segment(w2, w3, ca, cb, th, zis))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def finish(st, last_row, c):
+    """The result vector (``R_*``) of a stream whose final feed has been made; ``last_row``: its last row."""
+    res = st[:N_RESULTS].copy()
+    n = st[T_ROWS]
+    res[R_N] = n
+    res[R_ACC_DEV2] = max(st[T_SA2] - st[T_SA1] * st[T_SA1] / n, 0.0)
+    res[R_Z_DEV2] = max(st[T_SZ2] - st[T_SZ1] * st[T_SZ1] / n, 0.0)
+    if not res[R_PEAK_RE] > -math.inf:
+        res[R_PEAK_RE] = math.nan
+    x = np.empty(N_SIGNALS)
+    _signals_inline(last_row, c, x)
+    for s in range(N_SIGNALS):  # trapezoid weights: half at the two ends
+        f = st[T_FIRST + s]
+        res[R_SUM + s] = st[T_S1 + s] - 0.5 * (f + x[s]) + st[T_CORR + s]
+        res[R_SUM2 + s] = st[T_S2 + s] - 0.5 * (f * f + x[s] * x[s]) + st[T_CORR + N_SIGNALS + s]
+    return res
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def road_sums(rec, c, zero_in_shunt, p):
     """Sums of the road metrics' estimators over records ``rec`` (rows of 14 channels), see ``R_*``.
 
     ``c``: :func:`constants`; ``zero_in_shunt[s]``: signal s vanishes in shunt; ``p``: the wheel's
-    parameter vector (for the controller's switch velocities).
+    parameter vector (for the controller's switch velocities). The stream of :func:`feed` over the
+    records as one chunk: the same code as a run reduced while it integrates.
 
     Most intervals neither switch mode nor cross a switch velocity: their mean is the trapezoid, so
-    the first pass sums every signal with trapezoid weights, and the second corrects only the
-    intervals where :func:`segment` differs (a switch, a crossing, a located switch).
+    every row goes into plain sums with trapezoid weights, and only the intervals where
+    :func:`segment` differs (a switch, a crossing, a located switch) are corrected.
     """
-    n = rec.shape[0]
-    res = np.zeros(N_RESULTS)
-    res[R_N] = n
-    electrical = c[C_ELECTRICAL] > 0.0
-    s_acc = s_z = 0.0
-    zmin, zmax = math.inf, -math.inf
-    peak_re = -math.inf
-    m_prev = _margin(rec[0], c)
-    x = np.empty(N_SIGNALS)
-    s1 = np.zeros(N_SIGNALS)
-    s2 = np.zeros(N_SIGNALS)
-    for q in range(n):
-        row = rec[q]
-        s_acc += row[_AS]
-        z = row[_XS] - row[_XU]
-        s_z += z
-        zd = row[_VS] - row[_VU]
-        zmin = min(zmin, zd)
-        zmax = max(zmax, zd)
-        res[R_ZD2] += zd * zd
-        res[R_MAX_Z] = max(res[R_MAX_Z], abs(z))
-        td = row[_TY] - c[C_W]
-        res[R_TD2] += td * td
-        e = row[_F] - row[_TG]
-        res[R_ERR2] += e * e
-        res[R_TARGET2] += row[_TG] * row[_TG]
-        if row[_RE] == row[_RE] and row[_RE] > peak_re:
-            peak_re = row[_RE]
-        if q > 0:  # metrics.positive_time_fraction of the contact margin
-            m_cur = _margin(row, c)
-            if m_prev > 0.0 and m_cur > 0.0:
-                res[R_LIFTOFF] += 1.0
-            elif (m_prev > 0.0) != (m_cur > 0.0):
-                res[R_LIFTOFF] += max(max(m_prev, m_cur), 0.0) / (abs(m_prev) + abs(m_cur) + 1e-300)
-            m_prev = m_cur
-        _signals_inline(row, c, x)
-        wq = 0.5 if (q == 0 or q == n - 1) else 1.0  # trapezoid weights over the intervals
-        for s in range(N_SIGNALS):
-            s1[s] += wq * x[s]
-            s2[s] += wq * (x[s] * x[s])
-    res[R_PEAK_RE] = peak_re if peak_re > -math.inf else math.nan
-    mean_acc, mean_z = s_acc / n, s_z / n
-    for q in range(n):
-        da = rec[q, _AS] - mean_acc
-        res[R_ACC_DEV2] += da * da
-        dz = rec[q, _XS] - rec[q, _XU] - mean_z
-        res[R_Z_DEV2] += dz * dz
-    if not (electrical and c[C_CHARGING] > 0.0):  # no interval charges: every one is a trapezoid
-        for s in range(N_SIGNALS):
-            res[R_SUM + s] = s1[s]
-            res[R_SUM2 + s] = s2[s]
-        return res
-    # the controller's switch velocities over the range Zdot spans (metrics.charging_split)
-    pad = 1e-3 * (zmax - zmin) + 1e-9
-    zs = mode_transitions(zmin - pad, zmax + pad, p, 2001)
-    on = np.zeros(zs.size + 1, np.bool_)
-    for q in range(zs.size + 1):
-        lo = zmin - pad if q == 0 else zs[q - 1]
-        hi = zmax + pad if q == zs.size else zs[q]
-        on[q] = _controller_jit(0.5 * (lo + hi), p)[0] == L.MODE_CHARGING
-    jumps = c[C_JUMPS] > 0.0 and n >= 7
-    xa = np.empty(N_SIGNALS)
-    xb = np.empty(N_SIGNALS)
-    v = np.empty((6, N_SIGNALS))
-    corr = np.zeros(2 * N_SIGNALS)
-    theta = 0.0
-    for q in range(n - 1):
-        ca = rec[q, _MODE] == L.MODE_CHARGING
-        cb = rec[q + 1, _MODE] == L.MODE_CHARGING
-        th = 0.5 * ((1.0 if ca else 0.0) + (1.0 if cb else 0.0))
-        a = rec[q, _VS] - rec[q, _VU]
-        b = rec[q + 1, _VS] - rec[q + 1, _VU]
-        lo_ab, hi_ab = min(a, b), max(a, b)
-        for z in zs:
-            if lo_ab < z < hi_ab:
-                th = _crossing_share(a, b, zs, on)
-                break
-        phi = _located_phi(rec, q, p) if (jumps and ca != cb) else -1.0
-        if phi >= 0.0:
-            th = phi if ca else 1.0 - phi
-        theta += th
-        if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
-            continue  # the trapezoid, already summed
-        signals(rec[q], c, xa)
-        signals(rec[q + 1], c, xb)
-        for s in range(N_SIGNALS):
-            zis = zero_in_shunt[s]
-            corr[s] += segment(xa[s], xb[s], ca, cb, th, zis) - 0.5 * (xa[s] + xb[s])
-            corr[N_SIGNALS + s] += (segment(xa[s] * xa[s], xb[s] * xb[s], ca, cb, th, zis)
-                                    - 0.5 * (xa[s] * xa[s] + xb[s] * xb[s]))
-        if phi >= 0.0:  # a located switch: a trapezoid on each side of it, up to its one-sided limits
-            for m in range(6):
-                signals(rec[q - 2 + m], c, v[m])
-            for s in range(N_SIGNALS):
-                zis = zero_in_shunt[s]
-                corr[s] += (located_interval(v[0, s], v[1, s], v[2, s], v[3, s], v[4, s], v[5, s], phi)
-                            - segment(v[2, s], v[3, s], ca, cb, th, zis))
-                w0, w1, w2, w3, w4, w5 = (v[0, s] ** 2, v[1, s] ** 2, v[2, s] ** 2, v[3, s] ** 2, v[4, s] ** 2,
-                                          v[5, s] ** 2)
-                corr[N_SIGNALS + s] += located_interval(w0, w1, w2, w3, w4, w5, phi) - segment(w2, w3, ca, cb, th, zis)
-    res[R_THETA] = theta
-    for s in range(N_SIGNALS):
-        res[R_SUM + s] = s1[s] + corr[s]
-        res[R_SUM2 + s] = s2[s] + corr[N_SIGNALS + s]
-    return res
+    lo, hi = -ZD_LIMIT, ZD_LIMIT
+    for q in range(rec.shape[0]):  # the records' whole range: none beyond the grid
+        zd = rec[q, _VS] - rec[q, _VU]
+        lo, hi = min(lo, 1.001 * zd), max(hi, 1.001 * zd)
+    zs, on = switch_grid(p, c[C_ELECTRICAL] > 0.0 and c[C_CHARGING] > 0.0, lo, hi)
+    st = stream_state()
+    feed(rec, 0, rec.shape[0], 0, True, st, c, zero_in_shunt, p, zs, on)
+    return finish(st, rec[rec.shape[0] - 1], c)
 
 
 def sums(rec, c, zero_in_shunt, p):
     """:func:`road_sums`, its first compile (or load) in this process under the keyed folder's lock."""
     jit_cache.ensure_compiled(road_sums, rec[:16], c, zero_in_shunt, p)
     return road_sums(rec, c, zero_in_shunt, p)
+
+
+
+# ------------------------------------------------------------ a run reduced while it integrates
+
+#: filter sections per weighting (ISO 2631-1 Wk has four biquads, Wd three and an identity)
+N_SECTIONS = 4
+# a streamed case's output: per wheel the result vector, then these two; then the body's block
+W_WK2 = N_RESULTS  # sum over the window of the corner's Wk-weighted acceleration squared
+W_BEYOND = N_RESULTS + 1  # 1 where the corner's Zdot left the switch grid's range
+W_SIZE = N_RESULTS + 2
+B_N, B_SEAT1, B_SEAT2, B_WK2, B_WDX2, B_WDY2 = range(6)  # window rows; seat vertical sums; weighted sums of squares
+B_ACC1 = 6  # sum of each body coordinate's acceleration about its first sample, then (B_ACC2) of its square
+B_ACC2 = B_ACC1 + 3
+B_ACC0 = B_ACC2 + 3  # the first samples: the seat's, then each coordinate's
+B_SIZE = B_ACC0 + 4
+WINDOW_ROWS = 2048  #: rows a wheel's window collects before they are fed (:func:`feed`)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _filter(x, coef, z):
+    """One sample through a chain of biquads (transposed direct form II); ``coef[k] = b0, b1, b2, a1, a2``."""
+    for k in range(coef.shape[0]):
+        y = coef[k, 0] * x + z[k, 0]
+        z[k, 0] = coef[k, 1] * x - coef[k, 3] * y + z[k, 1]
+        z[k, 1] = coef[k, 2] * x - coef[k, 4] * y
+        x = y
+    return x
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def stream_begin(nw):
+    """A case's stream on nw wheels: ``(wbuf, wst, ints, zf, body)``.
+
+    ``wbuf[j]``: wheel j's window of corner rows (its carried rows first); ``wst[j]``: its stream
+    (:func:`feed`); ``ints[0, j]`` the rows in its window, ``ints[1, j]`` how many were carried,
+    ``ints[2, j]`` the global window row of its first; ``zf``: the filters' states (each corner's Wk,
+    then the seat's Wk, Wd fore-aft and Wd lateral); ``body``: the body's sums (``B_*``).
+    """
+    wst = np.empty((nw, N_STATE))
+    for j in range(nw):
+        wst[j] = stream_state()
+    return (np.empty((nw, CARRY + WINDOW_ROWS, 14)), wst, np.zeros((3, nw), np.int64),
+            np.zeros((nw + 3, N_SECTIONS, 2)), np.zeros(B_SIZE))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _feed_wheel(j, final, s, consts, zis, P, zs_all, on_all, zs_off):
+    """Feed wheel j's window to its stream and keep the rows the next intervals need."""
+    wbuf, wst, ints = s[0], s[1], s[2]
+    n = ints[0, j]
+    feed(wbuf[j], ints[1, j], n, ints[2, j], final, wst[j], consts[j], zis, P[j], zs_all[zs_off[j]:zs_off[j + 1]],
+         on_all[zs_off[j] + j:zs_off[j + 1] + j + 1])
+    keep = min(CARRY, n)
+    for q in range(keep):
+        wbuf[j, q] = wbuf[j, n - keep + q]
+    ints[2, j] += n - keep
+    ints[0, j] = keep
+    ints[1, j] = keep
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def absorb(s, rows, rec0, skip, nb, geo, seat, consts, zis, P, zs_all, on_all, zs_off, filt):
+    """Records ``rows`` (a model's, :func:`~regen_suspension.integrator.channel_names`) into stream ``s``.
+
+    ``rec0``: the record number of ``rows[0]``; records before ``skip`` (the settling time) only run
+    the weighting filters. Each wheel's corner (the body point above it, as
+    :meth:`~regen_suspension.vehicles.VehicleRun.corner` builds it) goes to its window; ``seat``:
+    ``[seat row over the body coordinates (3), seat height]``; ``filt``: ``[Wk, Wd]`` sections.
+    """
+    wbuf, wst, ints, zf, body = s
+    nw = P.shape[0]
+    for r in range(rows.shape[0]):
+        row = rows[r]
+        inside = rec0 + r >= skip
+        sv = 0.0
+        for k in range(nb):
+            sv += seat[k] * row[3 * k + 2]
+        fx = seat[3] * row[5] if nb > 1 else 0.0
+        fy = seat[3] * row[8] if nb > 2 else 0.0
+        wk = _filter(sv, filt[0], zf[nw])
+        wdx = _filter(fx, filt[1], zf[nw + 1])
+        wdy = _filter(fy, filt[1], zf[nw + 2])
+        if inside:
+            if body[B_N] == 0.0:
+                body[B_ACC0] = sv
+                for k in range(nb):
+                    body[B_ACC0 + 1 + k] = row[3 * k + 2]
+            body[B_N] += 1.0
+            d = sv - body[B_ACC0]
+            body[B_SEAT1] += d
+            body[B_SEAT2] += d * d
+            body[B_WK2] += wk * wk
+            body[B_WDX2] += wdx * wdx
+            body[B_WDY2] += wdy * wdy
+            for k in range(nb):
+                d = row[3 * k + 2] - body[B_ACC0 + 1 + k]
+                body[B_ACC1 + k] += d
+                body[B_ACC2 + k] += d * d
+        for j in range(nw):
+            zb = 0.0
+            vb = 0.0
+            ab = 0.0
+            for k in range(nb):
+                zb += geo[j, k] * row[3 * k]
+                vb += geo[j, k] * row[3 * k + 1]
+                ab += geo[j, k] * row[3 * k + 2]
+            y = _filter(ab, filt[0], zf[j])
+            if not inside:
+                continue
+            wst[j, T_WK2] += y * y
+            n = ints[0, j]
+            w = wbuf[j, n]
+            w[0], w[1], w[2] = zb, vb, ab
+            c0 = 3 * nb + 11 * j
+            for q in range(11):
+                w[3 + q] = row[c0 + q]
+            ints[0, j] = n + 1
+            if n + 1 == wbuf.shape[1]:
+                _feed_wheel(j, False, s, consts, zis, P, zs_all, on_all, zs_off)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def stream_end(s, consts, zis, P, zs_all, on_all, zs_off, out):
+    """The case's output (per wheel ``W_SIZE`` entries, then the body's ``B_SIZE``) into ``out``."""
+    wbuf, wst, ints, zf, body = s
+    nw = P.shape[0]
+    for j in range(nw):
+        n = ints[0, j]  # the rows since the last feed, and the intervals it left
+        feed(wbuf[j], ints[1, j], n, ints[2, j], True, wst[j], consts[j], zis, P[j],
+             zs_all[zs_off[j]:zs_off[j + 1]], on_all[zs_off[j] + j:zs_off[j + 1] + j + 1])
+        o = j * W_SIZE
+        out[o:o + N_RESULTS] = finish(wst[j], wbuf[j, max(n - 1, 0)], consts[j])
+        out[o + W_WK2] = wst[j, T_WK2]
+        out[o + W_BEYOND] = wst[j, T_BEYOND]
+    out[nw * W_SIZE:nw * W_SIZE + B_SIZE] = body
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def filtered_mean_square(x, coef, skip):
+    """Mean square of x through the filter ``coef`` (:func:`_filter`), from sample ``skip`` on."""
+    z = np.zeros((coef.shape[0], 2))
+    acc = 0.0
+    for q in range(x.size):
+        y = _filter(x[q], coef, z)
+        if q >= skip:
+            acc += y * y
+    return acc / (x.size - skip)

@@ -32,7 +32,8 @@ from .parameters import (CIRCUITS, GeneratorParams, ParameterError, VehicleParam
                          thesis_generator, thesis_vehicle)
 from .paths import cache_dir, cached_pickle, source_key, write_atomic
 from .roads import DEFAULT_STAND_IN, Road, SineRoad, city_road, offroad_road
-from .simulation import DT_MAX_S, prepare_case, run_many
+from . import streamed
+from .simulation import DT_MAX_S, SimulationError, prepare_case, run_many
 from .tracks import check_coherence
 from .vehicles import KINDS, PRESETS, SIZINGS
 
@@ -363,14 +364,15 @@ def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1
             where.append(i)
         except Exception as exc:  # a bad point must not lose the chunk
             rows[i] = dict(pt) | {"error": f"{type(exc).__name__}: {exc}"}
-    if cases:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # failures are in the rows' error column
-            df = run_many(cases, lambda run: run.metrics(settle_s=settle_s, energy=energy), "record")
-        info = set().union(*(c.info for c in cases))
-        keep = ["dt_s", "duration_s"] + [c for c in df.columns if c not in info and c != "error"]
-        for i, rec in zip(where, df.to_dict("records")):
-            rows[i] = dict(points[i]) | {k: rec.get(k) for k in keep} | {"error": rec["error"] or ""}
+    if cases:  # reduced while they integrate: no point's records are kept (regen_suspension.streamed)
+        for i, c, m in zip(where, cases, streamed.run_metrics(cases, settle_s, energy)):
+            row = dict(points[i]) | {"dt_s": c.info["dt_s"], "duration_s": c.info["duration_s"]}
+            if isinstance(m, SimulationError):
+                rows[i] = row | {"error": str(m)}
+            elif isinstance(m, Exception):
+                rows[i] = row | {"error": f"case '{c.info['case']}': metrics failed: {m}"}
+            else:
+                rows[i] = row | dict(m) | {"error": ""}
     return rows
 
 

@@ -390,6 +390,42 @@ def prepare(model: VehicleModel, road, damper=None, speed_kmh: float | None = No
     return case
 
 
+def vehicle_metrics(model, body: dict, corners: list, energy: bool) -> pd.Series:
+    """:meth:`VehicleRun.metrics` from the body's numbers and each wheel's road metrics.
+
+    ``body``: ``rms`` (each body coordinate's acceleration), ``seat_rms``, ``seat_wk``, ``seat_wd_x``,
+    ``seat_wd_y``; ``corners``: :func:`~regen_suspension.metrics.road_metrics` of each wheel's corner.
+    """
+    out = {}
+    for k, nm in enumerate(BODY_COORDS[model.kind]):
+        key = {"z": "rms_bounce_acc_mps2", "theta": "rms_pitch_acc_radps2", "phi": "rms_roll_acc_radps2"}[nm]
+        out[key] = float(body["rms"][k])
+    out["seat_rms_acc_mps2"] = float(body["seat_rms"])
+    out["seat_wk_rms_mps2"] = float(body["seat_wk"])
+    out["seat_wd_x_rms_mps2"] = float(body["seat_wd_x"])
+    out["seat_wd_y_rms_mps2"] = float(body["seat_wd_y"])
+    out["seat_vtv_mps2"] = math.sqrt(out["seat_wk_rms_mps2"] ** 2 + out["seat_wd_x_rms_mps2"] ** 2
+                                     + out["seat_wd_y_rms_mps2"] ** 2)
+    keep = ("dlc", "liftoff_fraction", "rms_tyre_dyn_n", "mean_pod_w", "mean_pog_w", "mean_por_w", "mean_pdiode_w",
+            "mean_prb_w", "mean_pob_w", "mean_pconv_w", "mean_pclamp_w", "energy_wh_per_km", "efficiency_rms", "rms_z_m")
+    total_e, total_pod = 0.0, 0.0
+    for w, m in zip(model.wheels, corners):
+        for k in keep:
+            if k in m:
+                out[f"{k}_{w}"] = float(m[k])
+        total_pod += float(m.get("mean_pod_w", 0.0))
+        total_e += float(m.get("energy_wh_per_km", 0.0))
+    nw = len(model.wheels)
+    out["total_mean_pod_w"] = total_pod
+    if energy:
+        out["total_energy_wh_per_km"] = total_e
+        out["energy_wh_per_km_per_damper"] = total_e / nw
+        out["energy_wh_per_km_per_tonne"] = total_e / (model.total_mass_kg / 1000.0)
+    out["max_dlc"] = max(out[f"dlc_{w}"] for w in model.wheels)
+    out["max_liftoff_fraction"] = max(out[f"liftoff_fraction_{w}"] for w in model.wheels)
+    return pd.Series(out)
+
+
 class VehicleRun(Run):
     """Result of one half- or full-car scenario (a :class:`~regen_suspension.simulation.Run`).
 
@@ -469,37 +505,14 @@ class VehicleRun(Run):
         """
         i0 = int(np.searchsorted(self.t, self.t[0] + settle_s - 0.25 * self.case.dt_s))
         acc = self.body("acc")[i0:]
-        out = {}
-        for k, nm in enumerate(BODY_COORDS[self.model.kind]):
-            key = {"z": "rms_bounce_acc_mps2", "theta": "rms_pitch_acc_radps2", "phi": "rms_roll_acc_radps2"}[nm]
-            out[key] = float(np.std(acc[:, k]))
         seat = {k: v[i0:] for k, v in self.seat_acc().items()}
         dt = self.dt_s
-        out["seat_rms_acc_mps2"] = float(np.std(seat["vertical"]))
-        out["seat_wk_rms_mps2"] = weighted_rms(seat["vertical"], dt)
-        out["seat_wd_x_rms_mps2"] = weighted_rms(seat["fore_aft"], dt, wd_weighting)
-        out["seat_wd_y_rms_mps2"] = weighted_rms(seat["lateral"], dt, wd_weighting) if self.model.n_body > 2 else 0.0
-        out["seat_vtv_mps2"] = math.sqrt(out["seat_wk_rms_mps2"] ** 2 + out["seat_wd_x_rms_mps2"] ** 2
-                                         + out["seat_wd_y_rms_mps2"] ** 2)
-        keep = ("dlc", "liftoff_fraction", "rms_tyre_dyn_n", "mean_pod_w", "mean_pog_w", "mean_por_w", "mean_pdiode_w",
-                "mean_prb_w", "mean_pob_w", "mean_pconv_w", "mean_pclamp_w", "energy_wh_per_km", "efficiency_rms", "rms_z_m")
-        total_e, total_pod = 0.0, 0.0
-        for w in self.model.wheels:
-            m = road_metrics(self.corner(w), settle_s, energy)
-            for k in keep:
-                if k in m:
-                    out[f"{k}_{w}"] = float(m[k])
-            total_pod += float(m.get("mean_pod_w", 0.0))
-            total_e += float(m.get("energy_wh_per_km", 0.0))
-        nw = len(self.model.wheels)
-        out["total_mean_pod_w"] = total_pod
-        if energy:
-            out["total_energy_wh_per_km"] = total_e
-            out["energy_wh_per_km_per_damper"] = total_e / nw
-            out["energy_wh_per_km_per_tonne"] = total_e / (self.model.total_mass_kg / 1000.0)
-        out["max_dlc"] = max(out[f"dlc_{w}"] for w in self.model.wheels)
-        out["max_liftoff_fraction"] = max(out[f"liftoff_fraction_{w}"] for w in self.model.wheels)
-        return pd.Series(out)
+        body = {"rms": [float(np.std(acc[:, k])) for k in range(self.model.n_body)],
+                "seat_rms": float(np.std(seat["vertical"])), "seat_wk": weighted_rms(seat["vertical"], dt),
+                "seat_wd_x": weighted_rms(seat["fore_aft"], dt, wd_weighting),
+                "seat_wd_y": weighted_rms(seat["lateral"], dt, wd_weighting) if self.model.n_body > 2 else 0.0}
+        return vehicle_metrics(self.model, body, [road_metrics(self.corner(w), settle_s, energy) for w in self.wheels],
+                               energy)
 
     @property
     def wheels(self) -> tuple[str, ...]:

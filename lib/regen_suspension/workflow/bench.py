@@ -56,8 +56,10 @@ guard_refusal_s, guard_refusal_peak_mb
 library_sweep_points_per_s
     :func:`regen_suspension.sweeps.grid_sweep` in-process: 64 points of the city road, 1000 m each,
     40 and 60 km/h x fixed Re 0-600 ohm (32 values), metrics only; points / median time.
-    ``library_sweep_integrate_s`` is the integration alone of the same 64 cases (the rest is the
-    metrics and the case set-up).
+    ``library_sweep_integrate_s`` is the integration alone of the same 64 cases, recorded (the rest is the
+    metrics and the case set-up). The sweep reduces each point while it integrates
+    (:mod:`regen_suspension.streamed`); ``library_sweep_recorded_points_per_s`` is the same 64 cases run
+    recorded and reduced afterwards (the path before), and ``streamed_over_recorded`` the time ratio.
 dask_vs_serial_ratio
     The same sweep on a ``dask.distributed.LocalCluster`` of 2 worker processes x 1 thread
     (:func:`regen_suspension.workflow.dask_workers.dask_executor`, chunks of 16, workers warm) over the in-process time.
@@ -255,6 +257,10 @@ def _sweep_keys() -> dict:
     sweeps.grid_sweep(LIBRARY_GRID, progress=False)
     serial = _median_time(lambda: sweeps.grid_sweep(LIBRARY_GRID, progress=False))
     out["library_sweep_points_per_s"] = n / serial
+    cases = [sweeps.point_case(p) for p in sweeps.grid_points(LIBRARY_GRID)]
+    recorded = _median_time(lambda: sweeps.run_many(cases, lambda run: run.metrics(), "record"))
+    out["library_sweep_recorded_points_per_s"] = n / recorded
+    out["streamed_over_recorded"] = serial / recorded
     cases = [sweeps.point_case(p) for p in sweeps.grid_points(LIBRARY_GRID)]
     out["library_sweep_integrate_s"] = _median_time(lambda: [None for _ in run_batches(cases)])
     out["library_sweep_s"] = serial

@@ -1,0 +1,218 @@
+"""Road cases reduced while they integrate: a run's metrics without its records.
+
+A road case that only needs its metrics (a sweep's point, a speed sweep's case) does not need its
+time series. :func:`run_metrics` integrates each case a chunk of steps at a time
+(``stream_<shape>`` of :mod:`regen_suspension.unrolled`, the same unrolled RK4 loop as a recorded
+run, restarted from the state the last chunk ended in, so every state is the recorded run's to the
+bit) and folds each chunk's records into the metrics while they are in cache
+(:func:`regen_suspension.road_pass.absorb`): only a chunk (2048 steps) of records and each wheel's
+window of :data:`~regen_suspension.road_pass.WINDOW_ROWS` rows are ever held, against 112 bytes a
+step for the whole run.
+
+What it computes, against :func:`~regen_suspension.metrics.road_metrics` of the recorded run
+(``tests/test_streamed.py``, every damper, policy, circuit and model):
+
+* every estimator of the compiled pass (moments, peaks, DLC, lift-off, the switch-aware power
+  split, the charging share, the located switches): the same code on the same rows, to round-off.
+  The controller's switch velocities are found before the run over +-5 m/s of Zdot
+  (:func:`~regen_suspension.road_pass.switch_grid`); a run whose Zdot leaves that range is reduced
+  from its records instead (none does short of diverging);
+* the ISO 2631-1 Wk and Wd weighted RMS through the recursive filter
+  (:func:`~regen_suspension.metrics.weighting_sections`), run from the start of the run so that it
+  has settled by the window: within 1 % of the recorded window's spectral weighting
+  (:func:`~regen_suspension.metrics.weighted_rms`), which the window's two ends set (see the test).
+
+Sine cases, and shapes without an unrolled loop, go through the recorded path.
+"""
+from __future__ import annotations
+
+import math
+import types
+
+import numba
+import numpy as np
+import pandas as pd
+
+from . import road_pass as RP
+from . import jit_cache, unrolled
+from .integrator import balance
+from .metrics import metrics_from_sums, pass_inputs, weighting_sections
+from .roads import SineRoad
+from .simulation import divergence_message, run_all
+
+CHUNK_STEPS = 2048  #: steps integrated between two reductions
+INPUT_MB = 200.0  #: road inputs of the cases run at once, MB (a batch's cases share the cores)
+
+
+def _context(case, j: int):
+    """What :func:`~regen_suspension.metrics.metrics_from_sums` reads of wheel j's corner of ``case``."""
+    info = case.info
+    params = {k: v for k, v in info.items() if not k.startswith("_")}
+    if "_dampers" in info:  # a half or full car: the corner's own quarter car and damper
+        return types.SimpleNamespace(vehicle=case.model.corners()[j], damper=info["_dampers"][j],
+                                     generator=info["_generator"], circuit=info["_circuit"], params=params)
+    return types.SimpleNamespace(vehicle=info["_vehicle"], damper=info["_damper"], generator=info["_generator"],
+                                 circuit=info["_circuit"], params=params)
+
+
+def _skip(case, settle_s: float) -> int:
+    """Records before the metrics' window (as :meth:`~regen_suspension.simulation.Run._window_index`)."""
+    t = (case.rec_start + np.arange(case.n_records) * case.stride) * case.dt_s
+    return int(np.searchsorted(t, t[0] + settle_s - 0.25 * case.dt_s))
+
+
+def streamable(case) -> bool:
+    """True where :func:`run_metrics` reduces the case while it integrates (a road case of an unrolled shape)."""
+    return not isinstance(case.road, SineRoad) and (case.n_body, case.wheel_params.shape[0]) in unrolled.SHAPES
+
+
+def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list:
+    """Each case's metrics (as ``run.metrics(settle_s, energy)`` of its recorded run), or the exception it raised.
+
+    The cases run in batches of at most :data:`INPUT_MB` of road inputs, each batch's cases shared
+    among the cores (longest first); a case that cannot be streamed, or whose Zdot left the switch
+    grid, is run recorded.
+    """
+    out: list = [None] * len(cases)
+    recorded = []
+    todo = []
+    for i, c in enumerate(cases):
+        (todo if streamable(c) else recorded).append(i)
+    batch, size = [], 0.0
+    for i in todo + [None]:
+        mb = 0.0 if i is None else 16.0 * (2 * cases[i].n_steps + 1) * cases[i].wheel_params.shape[0] / 1e6
+        if batch and (i is None or size + mb > INPUT_MB):
+            recorded += _stream_batch(cases, batch, settle_s, energy, out)
+            batch, size = [], 0.0
+        if i is not None:
+            batch.append(i)
+            size += mb
+    for i in recorded:
+        try:
+            out[i] = run_all([cases[i]])[0].metrics(settle_s=settle_s, energy=energy)
+        except Exception as exc:  # noqa: BLE001 - the caller records it beside the case
+            out[i] = exc
+    return out
+
+
+def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) -> list:
+    """Stream the cases ``idx`` (one batch) into ``out``; return those to run recorded instead."""
+    from .simulation import SimulationError
+
+    chunk = [cases[i] for i in idx]
+    skips = np.array([_skip(c, settle_s) for c in chunk], np.int64)
+    ok = [q for q, c in enumerate(chunk) if c.n_records - skips[q] >= 16]
+    for q in sorted(set(range(len(chunk))) - set(ok)):
+        c = chunk[q]
+        out[idx[q]] = ValueError(f"run of {c.n_steps * c.dt_s:g} s is too short for settle_s = {settle_s:g} s")
+    chunk = [chunk[q] for q in ok]
+    idx = [idx[q] for q in ok]
+    skips = skips[ok]
+    if not chunk:
+        return []
+    wheel_p = [c.wheel_params for c in chunk]
+    params = np.concatenate(wheel_p)
+    nws = [p.shape[0] for p in wheel_p]
+    wheel_off = np.zeros(len(chunk) + 1, np.int64)
+    wheel_off[1:] = np.cumsum(nws)
+    geos = np.concatenate([c.geometry for c in chunk])
+    inv_ms = np.stack([c.inv_mass for c in chunk])
+    nbs = np.array([c.n_body for c in chunk], np.int64)
+    widths = np.array([c.width for c in chunk], np.int64)
+    dts = np.array([c.dt_s for c in chunk])
+    nst = np.array([c.n_steps for c in chunk], np.int64)
+    inputs = [c.inputs() for c in chunk]
+    road_off = np.zeros(len(chunk) + 1, np.int64)
+    road_off[1:] = np.cumsum([x.size for x, _ in inputs])
+    xo_all = np.concatenate([x for x, _ in inputs])
+    vo_all = np.concatenate([v for _, v in inputs])
+    del inputs
+    y0_all = np.concatenate([c.y0 for c in chunk])
+    y_off = np.zeros(len(chunk) + 1, np.int64)
+    y_off[1:] = np.cumsum([c.y0.size for c in chunk])
+    rec = np.array([c.rec_start for c in chunk], np.int64)
+    strides = np.array([c.stride for c in chunk], np.int64)
+    consts, zis, zs, on, filts, seats, ctx = [], [], [], [], [], [], []
+    for c, nw in zip(chunk, nws):
+        cx = [_context(c, j) for j in range(nw)]
+        ctx.append(cx)
+        for j in range(nw):
+            k, z = pass_inputs(cx[j])
+            consts.append(k)
+            p = np.ascontiguousarray(c.wheel_params[j], float)
+            g = RP.switch_grid(p, bool(k[RP.C_ELECTRICAL] > 0.0 and k[RP.C_CHARGING] > 0.0), -RP.ZD_LIMIT, RP.ZD_LIMIT)
+            zs.append(g[0])
+            on.append(g[1])
+        zis.append(z)
+        dt_rec = c.dt_s * c.stride
+        filts.append(np.stack([weighting_sections("wk", dt_rec), weighting_sections("wd", dt_rec)]))
+        seat = np.zeros(4)
+        if c.model is not None:
+            seat[:c.n_body] = c.model.seat_row()
+            seat[3] = c.model.seat_h_m
+        else:
+            seat[0] = 1.0
+        seats.append(seat)
+    zs_offs = np.zeros(len(zs) + 1, np.int64)
+    zs_offs[1:] = np.cumsum([z.size for z in zs])
+    zs_all = np.concatenate(zs) if zs_offs[-1] else np.empty(0)
+    on_all = np.concatenate(on)
+    sizes = [nw * RP.W_SIZE + RP.B_SIZE for nw in nws]
+    out_off = np.zeros(len(chunk) + 1, np.int64)
+    out_off[1:] = np.cumsum(sizes)
+    res = np.zeros(out_off[-1])
+    status = np.full(len(chunk), -1, np.int64)
+    args = (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, y0_all, y_off, rec, strides,
+            widths, skips, CHUNK_STEPS, np.stack(consts), np.stack(zis), zs_all, on_all, zs_offs, np.stack(filts),
+            np.stack(seats), res, out_off, status)
+    shapes = [(c.n_body, nw) for c, nw in zip(chunk, nws)]
+    costs = np.array([c.n_steps * nw for c, nw in zip(chunk, nws)], float)
+    kernels = unrolled.streams()
+    for shape in dict.fromkeys(shapes):
+        sel = np.array([q for q, sh in enumerate(shapes) if sh == shape], np.int64)
+        order, bounds = balance(costs[sel], numba.get_num_threads())
+        run = kernels[shape]
+        jit_cache.ensure_compiled(run, *args, sel[order][:0], np.zeros(1, np.int64))  # no worker: no work
+        run(*args, sel[order], bounds)
+    again = []
+    for q, c in enumerate(chunk):
+        if status[q] >= 0:
+            out[idx[q]] = SimulationError(divergence_message(c, int(status[q])))
+            continue
+        r = res[out_off[q]:out_off[q + 1]]
+        nw = nws[q]
+        if any(r[j * RP.W_SIZE + RP.W_BEYOND] > 0.0 for j in range(nw)):
+            again.append(idx[q])
+            continue
+        try:
+            out[idx[q]] = _metrics(c, r, nw, ctx[q], energy)
+        except Exception as exc:  # noqa: BLE001 - the caller records it beside the case
+            out[idx[q]] = exc
+    return again
+
+
+def _metrics(case, r, nw: int, ctx: list, energy: bool) -> pd.Series:
+    """A streamed case's metrics from its output vector (``road_pass.W_*`` per wheel, then ``B_*``)."""
+    corners = []
+    for j in range(nw):
+        w = r[j * RP.W_SIZE:(j + 1) * RP.W_SIZE]
+        n = w[RP.R_N]
+        corners.append(metrics_from_sums(w[:RP.N_RESULTS], math.sqrt(w[RP.W_WK2] / n), ctx[j], energy))
+    if case.model is None:
+        return corners[0]
+    from .vehicles import vehicle_metrics
+
+    b = r[nw * RP.W_SIZE:]
+    n = b[RP.B_N]
+
+    def std(s1, s2):
+        return math.sqrt(max(s2 / n - (s1 / n) ** 2, 0.0))
+
+    body = {"rms": [std(b[RP.B_ACC1 + k], b[RP.B_ACC2 + k]) for k in range(case.n_body)],
+            "seat_rms": std(b[RP.B_SEAT1], b[RP.B_SEAT2]), "seat_wk": math.sqrt(b[RP.B_WK2] / n),
+            "seat_wd_x": math.sqrt(b[RP.B_WDX2] / n),
+            "seat_wd_y": math.sqrt(b[RP.B_WDY2] / n) if case.n_body > 2 else 0.0}
+    return vehicle_metrics(case.model, body, corners, energy)
+
+
+__all__ = ["run_metrics", "streamable"]

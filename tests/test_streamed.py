@@ -1,0 +1,153 @@
+"""Road cases reduced while they integrate (:mod:`regen_suspension.streamed`) against their recorded runs.
+
+The stream runs the recorded run's own unrolled loop a chunk at a time and folds the records into
+the same compiled estimators (:func:`regen_suspension.road_pass.feed`), so every metric but the
+weighted ones must equal the recorded run's :func:`~regen_suspension.metrics.road_metrics`; the
+weighted ones come from the recursive ISO 2631-1 filters instead of the recorded window's spectrum.
+"""
+import math
+
+import numpy as np
+import pytest
+
+import regen_suspension as rs
+from regen_suspension import metrics as M
+from regen_suspension import road_pass as RP
+from regen_suspension import simulation as S
+from regen_suspension import streamed
+from test_road_pass import CASES
+
+# The same estimators on the same rows in the same order: only the sums' association can differ (a
+# wheel's window is fed 2048 rows at a time; a full car's corner is the body point summed in a loop
+# where the recorded corner takes a matrix product). 1e-10 is the recorded pass's own tolerance
+# against the channel arrays (tests/test_road_pass.py); a lost or doubled row moves a metric by 1e-5 or more.
+RTOL = 1e-10
+# The recursive Wk/Wd against the recorded window's spectral weighting: the filter runs from t = 0 and
+# has settled by the window (its slowest pole, the 0.4 Hz band limit, decays in 0.56 s; the window
+# starts at 2 s), while the spectrum weights the window cut off at both ends. That end effect shrinks
+# with the window's length (test_the_weighted_gap_is_the_windows_ends): 1.7 % on a 6.9 s window (the
+# half car at 80 km/h on 200 m), 0.17 % on 25 s, 0.06 % on 79 s, 0.15 % at most on the library
+# sweep's 58-88 s. The filters' own gain error is below 0.1 % up to 20 Hz
+# (test_the_recursive_weighting_has_the_analog_gain). The tolerance is 0.2 s over the window's
+# length (2.9 % on 6.9 s); a wrong filter (a missing section) moves the weighted RMS by tens of per cent.
+WEIGHTED_END_S = 0.2
+WEIGHTED = {"wk_rms_acc_mps2", "seat_wk_rms_mps2", "seat_wd_x_rms_mps2", "seat_wd_y_rms_mps2", "seat_vtv_mps2"}
+
+EXTRA = [
+    ("stride 2, from 1 s", dict(road=rs.city_road(length_m=200.0), damper=rs.regenerative(), speed_kmh=60,
+                                dt_s=5e-4, record_dt_s=1e-3, record_from_s=1.0)),
+]
+
+
+def _prepare(kw):
+    kw = dict(kw)
+    return S.prepare_case(kw.pop("road"), kw.pop("damper"), kw.pop("speed_kmh"), **kw)
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    labels = [lab for lab, _ in CASES + EXTRA]
+    cases = [_prepare(kw) for _, kw in CASES + EXTRA]
+    assert all(streamed.streamable(c) for c in cases)
+    out = {}
+    for energy in (True, False):
+        got = streamed.run_metrics(cases, energy=energy)
+        runs = S.run_all(cases)
+        for lab, g, r in zip(labels, got, runs):
+            out[lab, energy] = (g, r.metrics(energy=energy), r)
+    return out
+
+
+@pytest.mark.parametrize("label", [lab for lab, _ in CASES + EXTRA])
+def test_a_streamed_case_has_its_recorded_runs_metrics(pairs, label):
+    for energy in (True, False):
+        got, ref, run = pairs[label, energy]
+        assert not isinstance(got, Exception), got
+        window_s = run.t[-1] - run.t[0] - 2.0
+        assert list(got.index) == list(ref.index)
+        for k in ref.index:
+            a, b = float(got[k]), float(ref[k])
+            if math.isnan(b):
+                assert math.isnan(a), (label, k)
+            elif k in WEIGHTED:
+                assert a == pytest.approx(b, rel=WEIGHTED_END_S / window_s), (label, k, a, b)
+            else:
+                assert a == pytest.approx(b, rel=RTOL, abs=1e-300), (label, k, a, b)
+
+
+@pytest.mark.parametrize("label", [lab for lab, _ in CASES + EXTRA])
+def test_the_streamed_weighting_is_the_recursive_filter_over_the_recorded_run(pairs, label):
+    """The in-kernel filter equals the same filter run over the recorded samples (to round-off)."""
+    got, _ref, run = pairs[label, True]
+    skip = run._window_index(run.t[0] + 2.0, None)[0]
+    if run.wheels == ("",):
+        acc = run.cols["as_mps2"]
+        assert got["wk_rms_acc_mps2"] == pytest.approx(M.weighted_rms_recursive(acc, run.dt_s, "wk", skip), rel=RTOL)
+    else:
+        seat = run.seat_acc()
+        assert got["seat_wk_rms_mps2"] == pytest.approx(
+            M.weighted_rms_recursive(seat["vertical"], run.dt_s, "wk", skip), rel=RTOL)
+        assert got["seat_wd_x_rms_mps2"] == pytest.approx(
+            M.weighted_rms_recursive(seat["fore_aft"], run.dt_s, "wd", skip), rel=RTOL)
+
+
+def test_the_weighted_gap_is_the_windows_ends():
+    """The recursive and the spectral weighting part by the window's ends: the gap shrinks as it lengthens.
+
+    Were it the filters' gain error (the alternative), it would not depend on the window's length.
+    """
+    gaps = []
+    for length_m in (200.0, 1800.0):
+        c = _prepare(dict(road=rs.city_road(length_m=length_m), damper=rs.regenerative("continuous_symmetric"),
+                          speed_kmh=80, vehicle=rs.vehicles.thesis_car("half")))
+        got, ref = streamed.run_metrics([c])[0], S.run_all([c])[0].metrics()
+        gaps.append(abs(got["seat_wd_x_rms_mps2"] / ref["seat_wd_x_rms_mps2"] - 1.0))
+    assert gaps[0] > 5e-3  # 1.7 % measured on the 6.9 s window
+    assert gaps[1] < gaps[0] / 5.0  # 0.06 % on 79 s: 9 times the length, a gap 27 times smaller
+
+
+@pytest.mark.parametrize("kind", ["wk", "wd"])
+@pytest.mark.parametrize("freq", [0.5, 1.0, 4.0, 8.0, 16.0])
+def test_the_recursive_weighting_has_the_analog_gain(kind, freq):
+    """A settled sine through the filter keeps amplitude x |W(f)|: the bilinear sections' warping is small."""
+    dt = 1e-3
+    t = np.arange(int(60.0 / dt)) * dt
+    x = np.sin(2 * np.pi * freq * t)
+    w = (M.wk_weighting if kind == "wk" else M.wd_weighting)(freq)
+    rms = M.weighted_rms_recursive(x, dt, kind, skip=int(20.0 / dt))
+    # 0.1 %: the measured gain error is 5e-5 at 10 Hz and 6e-4 at 20 Hz; 40 s of a sine average its square to 1e-4
+    assert rms == pytest.approx(w / math.sqrt(2.0), rel=1e-3)
+
+
+def test_a_bad_weighting_is_refused_by_name():
+    with pytest.raises(ValueError, match="kind = 'wx': must be 'wk' or 'wd'"):
+        M.weighting_sections("wx", 1e-3)
+
+
+def test_a_streamed_case_that_fails_keeps_its_error_and_the_others_their_metrics():
+    ok = _prepare(dict(road=rs.city_road(length_m=200.0), damper=rs.regenerative(), speed_kmh=50))
+    short = _prepare(dict(road=rs.city_road(length_m=200.0), damper=rs.regenerative(), speed_kmh=50, duration_s=2.005))
+    got = streamed.run_metrics([ok, short], settle_s=2.0)
+    assert got[0]["dlc"] == pytest.approx(S.run_all([ok])[0].metrics()["dlc"], rel=RTOL)
+    assert isinstance(got[1], ValueError) and "too short for settle_s = 2" in str(got[1])
+
+
+def test_a_case_that_cannot_stream_goes_the_recorded_way(monkeypatch):
+    assert not streamed.streamable(S.prepare_case(rs.SineRoad(0.01, 2.0), rs.regenerative(), None, 6.0))
+    case = _prepare(dict(road=rs.city_road(length_m=200.0), damper=rs.regenerative(), speed_kmh=50))
+    assert streamed.streamable(case)
+    monkeypatch.setattr(streamed, "streamable", lambda c: False)  # as a sine or a shape with no unrolled loop
+    got = streamed.run_metrics([case])[0]
+    assert got.equals(S.run_all([case])[0].metrics())  # the recorded run's metrics, spectral Wk included
+
+
+def test_the_switch_grid_finds_the_recorded_pass_switches():
+    """The fixed grid over +-ZD_LIMIT finds the switch velocities the records' own range gives."""
+    run = rs.simulate(rs.city_road(length_m=200.0), rs.fixed_re(100.0), 60)
+    p = np.ascontiguousarray(run.case.p, float)
+    zd = run.cols["zdot_mps"]
+    fixed, _on = RP.switch_grid(p, True, -RP.ZD_LIMIT, RP.ZD_LIMIT)
+    own = M.mode_transitions(zd.min() - 1e-3, zd.max() + 1e-3, p, 2001)
+    assert own.size >= 2  # the run does cross the thresholds
+    inside = fixed[(fixed > zd.min() - 1e-3) & (fixed < zd.max() + 1e-3)]
+    np.testing.assert_allclose(inside, own, rtol=0, atol=1e-12)  # both bisected to ~1e-13 m/s
