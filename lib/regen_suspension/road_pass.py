@@ -16,12 +16,15 @@ row, compiled and without the GIL, so a sweep's cases reduce on every core:
   error (:func:`regen_suspension.metrics.switch_aware_mean`).
 
 Each interval needs the samples two before and three after it (a located switch's one-sided
-quadratics), so the pass could run on a window of six rows as the kernel writes them.
+quadratics), so the pass runs as a stream (:func:`feed`): a recorded run's records are fed as one
+chunk (:func:`road_sums`), and a sweep's case is fed chunk by chunk while it integrates
+(:func:`absorb`, :mod:`regen_suspension.streamed`), keeping five rows from one chunk for the next.
 
 The reference is :func:`regen_suspension.metrics.road_metrics_from_columns`, the same estimators
 on the channel arrays; the two agree to round-off on every damper, policy, circuit and model
-(``tests/test_metrics.py``). The ISO 2631 Wk-weighted RMS stays a frequency-domain sum over the
-recorded acceleration (:func:`regen_suspension.metrics.weighted_rms`).
+(``tests/test_road_pass.py``). A recorded run's ISO 2631 Wk-weighted RMS is a frequency-domain sum over
+the recorded acceleration (:func:`regen_suspension.metrics.weighted_rms`); a stream runs the
+weighting as a recursive filter (:func:`_filter`).
 """
 from __future__ import annotations
 
