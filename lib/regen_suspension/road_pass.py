@@ -294,7 +294,6 @@ def switch_grid(p, charging, lo, hi):
 def stream_state():
     """A new stream's state: nothing seen yet."""
     st = np.zeros(N_STATE)
-    st[R_MAX_Z] = 0.0
     st[R_PEAK_RE] = -math.inf
     return st
 

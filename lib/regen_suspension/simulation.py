@@ -376,44 +376,13 @@ def run_batches(cases: list[Case], memory_mb: float = 100.0, generic: bool = Fal
             used += sizes[j]
             j += 1
         chunk = cases[i:j]
-        wheel_p = [c.wheel_params for c in chunk]
-        params = np.concatenate(wheel_p)
-        geos = np.concatenate([c.geometry for c in chunk])
-        wheel_off = np.zeros(len(chunk) + 1, np.int64)
-        wheel_off[1:] = np.cumsum([x.shape[0] for x in wheel_p])
-        inv_ms = np.stack([c.inv_mass for c in chunk])
-        nbs = np.array([c.n_body for c in chunk], np.int64)
-        widths = np.array([c.width for c in chunk], np.int64)
-        dts = np.array([c.dt_s for c in chunk])
-        nst = np.array([c.n_steps for c in chunk], np.int64)
-        none = np.empty(0)
-        inputs = [(none, none) if isinstance(c.road, SineRoad) else c.inputs() for c in chunk]
-        sines = np.stack([c.sine for c in chunk])
-        road_off = np.zeros(len(chunk) + 1, np.int64)
-        road_off[1:] = np.cumsum([x.size for x, _ in inputs])
-        xo_all = np.concatenate([x for x, _ in inputs])
-        vo_all = np.concatenate([v for _, v in inputs])
-        del inputs
-        y0_all = np.concatenate([c.y0 for c in chunk])
-        y_off = np.zeros(len(chunk) + 1, np.int64)
-        y_off[1:] = np.cumsum([c.y0.size for c in chunk])
-        rec = np.array([c.rec_start for c in chunk], np.int64)
-        strides = np.array([c.stride for c in chunk], np.int64)
+        packed = pack_cases(chunk)
+        widths = packed[-1]
         out_off = np.zeros(len(chunk) + 1, np.int64)
         out_off[1:] = np.cumsum(sizes[i:j])
         out = buf[: out_off[-1]]
         status = np.full(len(chunk), -1, np.int64)
-        shapes = [(c.n_body, c.wheel_params.shape[0]) for c in chunk]
-        costs = np.array([c.n_steps * c.wheel_params.shape[0] for c in chunk], float)
-        kernels = {} if generic else unrolled.batches()
-        for shape in dict.fromkeys(shapes):  # each shape's cases on its unrolled loop, the rest on the generic one
-            sel = np.array([q for q, sh in enumerate(shapes) if sh == shape], np.int64)
-            order, bounds = balance(costs[sel], numba.get_num_threads())
-            run = kernels.get(shape, run_batch)
-            args = (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off,
-                    rec, strides, widths, out_off, out, status)
-            jit_cache.ensure_compiled(run, *args, sel[order][:0], np.zeros(1, np.int64))  # no worker: no work
-            run(*args, sel[order], bounds)
+        run_by_shape(chunk, {} if generic else unrolled.batches(), run_batch, (*packed, out_off, out, status))
         batch = []
         for q in range(len(chunk)):
             rows = out[out_off[q]:out_off[q + 1]].reshape(-1, int(widths[q]))
@@ -422,6 +391,51 @@ def run_batches(cases: list[Case], memory_mb: float = 100.0, generic: bool = Fal
             batch.append((i + q, rows, int(status[q])))
         yield batch
         i = j
+
+
+def pack_cases(chunk: list[Case]) -> tuple:
+    """The cases' arrays as the batch kernels take them, in their order: ``(params, geos, inv_ms, nbs,
+    wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off, rec_start, stride, widths)``.
+
+    Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` and ``geos``, its road inputs
+    ``xo_all[road_off[c]:road_off[c + 1]]`` (none for a sine, which the kernel generates), its start state
+    ``y0_all[y_off[c]:y_off[c + 1]]``.
+    """
+    wheel_p = [c.wheel_params for c in chunk]
+    wheel_off = np.zeros(len(chunk) + 1, np.int64)
+    wheel_off[1:] = np.cumsum([x.shape[0] for x in wheel_p])
+    none = np.empty(0)
+    inputs = [(none, none) if isinstance(c.road, SineRoad) else c.inputs() for c in chunk]
+    road_off = np.zeros(len(chunk) + 1, np.int64)
+    road_off[1:] = np.cumsum([x.size for x, _ in inputs])
+    xo_all = np.concatenate([x for x, _ in inputs])
+    vo_all = np.concatenate([v for _, v in inputs])
+    del inputs
+    y_off = np.zeros(len(chunk) + 1, np.int64)
+    y_off[1:] = np.cumsum([c.y0.size for c in chunk])
+    return (np.concatenate(wheel_p), np.concatenate([c.geometry for c in chunk]),
+            np.stack([c.inv_mass for c in chunk]), np.array([c.n_body for c in chunk], np.int64), wheel_off,
+            np.array([c.dt_s for c in chunk]), np.array([c.n_steps for c in chunk], np.int64), road_off, xo_all,
+            vo_all, np.stack([c.sine for c in chunk]), np.concatenate([c.y0 for c in chunk]), y_off,
+            np.array([c.rec_start for c in chunk], np.int64), np.array([c.stride for c in chunk], np.int64),
+            np.array([c.width for c in chunk], np.int64))
+
+
+def run_by_shape(chunk: list[Case], kernels: dict, fallback, args: tuple) -> None:
+    """Each model shape's cases of ``chunk`` on its kernel (``kernels[(n_body, n_wheels)]``, else ``fallback``).
+
+    ``args``: the kernel's arguments before the last two, which are the cases it runs, in the order
+    that shares them among the cores (longest first, :func:`~regen_suspension.integrator.balance`), and
+    the workers' bounds in it.
+    """
+    shapes = [(c.n_body, c.wheel_params.shape[0]) for c in chunk]
+    costs = np.array([c.n_steps * c.wheel_params.shape[0] for c in chunk], float)
+    for shape in dict.fromkeys(shapes):
+        sel = np.array([q for q, sh in enumerate(shapes) if sh == shape], np.int64)
+        order, bounds = balance(costs[sel], numba.get_num_threads())
+        run = kernels.get(shape, fallback)
+        jit_cache.ensure_compiled(run, *args, sel[order][:0], np.zeros(1, np.int64))  # no worker: no work
+        run(*args, sel[order], bounds)
 
 
 def divergence_message(case: Case, step: int) -> str:

@@ -29,16 +29,14 @@ from __future__ import annotations
 import math
 import types
 
-import numba
 import numpy as np
 import pandas as pd
 
 from . import road_pass as RP
-from . import jit_cache, unrolled
-from .integrator import balance
+from . import unrolled
 from .metrics import metrics_from_sums, pass_inputs, weighting_sections
 from .roads import SineRoad
-from .simulation import divergence_message, run_all
+from .simulation import SimulationError, divergence_message, pack_cases, run_all, run_by_shape
 
 CHUNK_STEPS = 2048  #: steps integrated between two reductions
 INPUT_MB = 200.0  #: road inputs of the cases run at once, MB (a batch's cases share the cores)
@@ -97,8 +95,6 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list
 
 def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) -> list:
     """Stream the cases ``idx`` (one batch) into ``out``; return those to run recorded instead."""
-    from .simulation import SimulationError
-
     chunk = [cases[i] for i in idx]
     skips = np.array([_skip(c, settle_s) for c in chunk], np.int64)
     ok = [q for q, c in enumerate(chunk) if c.n_records - skips[q] >= 16]
@@ -110,28 +106,7 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
     skips = skips[ok]
     if not chunk:
         return []
-    wheel_p = [c.wheel_params for c in chunk]
-    params = np.concatenate(wheel_p)
-    nws = [p.shape[0] for p in wheel_p]
-    wheel_off = np.zeros(len(chunk) + 1, np.int64)
-    wheel_off[1:] = np.cumsum(nws)
-    geos = np.concatenate([c.geometry for c in chunk])
-    inv_ms = np.stack([c.inv_mass for c in chunk])
-    nbs = np.array([c.n_body for c in chunk], np.int64)
-    widths = np.array([c.width for c in chunk], np.int64)
-    dts = np.array([c.dt_s for c in chunk])
-    nst = np.array([c.n_steps for c in chunk], np.int64)
-    inputs = [c.inputs() for c in chunk]
-    road_off = np.zeros(len(chunk) + 1, np.int64)
-    road_off[1:] = np.cumsum([x.size for x, _ in inputs])
-    xo_all = np.concatenate([x for x, _ in inputs])
-    vo_all = np.concatenate([v for _, v in inputs])
-    del inputs
-    y0_all = np.concatenate([c.y0 for c in chunk])
-    y_off = np.zeros(len(chunk) + 1, np.int64)
-    y_off[1:] = np.cumsum([c.y0.size for c in chunk])
-    rec = np.array([c.rec_start for c in chunk], np.int64)
-    strides = np.array([c.stride for c in chunk], np.int64)
+    nws = [c.wheel_params.shape[0] for c in chunk]
     consts, zis, zs, on, filts, seats, ctx = [], [], [], [], [], [], []
     for c, nw in zip(chunk, nws):
         cx = [_context(c, j) for j in range(nw)]
@@ -143,7 +118,7 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
             g = RP.switch_grid(p, bool(k[RP.C_ELECTRICAL] > 0.0 and k[RP.C_CHARGING] > 0.0), -RP.ZD_LIMIT, RP.ZD_LIMIT)
             zs.append(g[0])
             on.append(g[1])
-        zis.append(z)
+        zis.append(z)  # the same for every wheel: it follows from the circuit alone
         dt_rec = c.dt_s * c.stride
         filts.append(np.stack([weighting_sections("wk", dt_rec), weighting_sections("wd", dt_rec)]))
         seat = np.zeros(4)
@@ -162,18 +137,9 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
     out_off[1:] = np.cumsum(sizes)
     res = np.zeros(out_off[-1])
     status = np.full(len(chunk), -1, np.int64)
-    args = (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, y0_all, y_off, rec, strides,
-            widths, skips, CHUNK_STEPS, np.stack(consts), np.stack(zis), zs_all, on_all, zs_offs, np.stack(filts),
-            np.stack(seats), res, out_off, status)
-    shapes = [(c.n_body, nw) for c, nw in zip(chunk, nws)]
-    costs = np.array([c.n_steps * nw for c, nw in zip(chunk, nws)], float)
-    kernels = unrolled.streams()
-    for shape in dict.fromkeys(shapes):
-        sel = np.array([q for q, sh in enumerate(shapes) if sh == shape], np.int64)
-        order, bounds = balance(costs[sel], numba.get_num_threads())
-        run = kernels[shape]
-        jit_cache.ensure_compiled(run, *args, sel[order][:0], np.zeros(1, np.int64))  # no worker: no work
-        run(*args, sel[order], bounds)
+    args = (*pack_cases(chunk), skips, CHUNK_STEPS, np.stack(consts), np.stack(zis), zs_all, on_all, zs_offs,
+            np.stack(filts), np.stack(seats), res, out_off, status)
+    run_by_shape(chunk, unrolled.streams(), None, args)  # every streamable shape has its loop
     again = []
     for q, c in enumerate(chunk):
         if status[q] >= 0:

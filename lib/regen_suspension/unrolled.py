@@ -498,9 +498,9 @@ def stream_one_{nb}_{nw}(P, geo, inv_m, nb, dt, n_steps, xo, vo, y0, rec_start, 
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def stream_{nb}_{nw}(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, y0_all, y_off,
-                  rec_start, stride, widths, skips, chunk, consts, zis, zs_all, on_all, zs_offs, filts, seats, out,
-                  out_off, status, order, bounds):
+def stream_{nb}_{nw}(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all,
+                  y_off, rec_start, stride, widths, skips, chunk, consts, zis, zs_all, on_all, zs_offs, filts, seats,
+                  out, out_off, status, order, bounds):
     for w in numba.prange(bounds.size - 1):
         for q in range(bounds[w], bounds[w + 1]):
             c = order[q]
