@@ -122,6 +122,8 @@ def test_the_recursive_weighting_has_the_analog_gain(kind, freq):
 def test_a_bad_weighting_is_refused_by_name():
     with pytest.raises(ValueError, match="kind = 'wx': must be 'wk' or 'wd'"):
         M.weighting_sections("wx", 1e-3)
+    with pytest.raises(ValueError, match=r"skip = 10: must be in \[0, 9\], a sample of the 10 given"):
+        M.weighted_rms_recursive(np.ones(10), 1e-3, "wk", skip=10)
 
 
 def test_a_streamed_case_that_fails_keeps_its_error_and_the_others_their_metrics():

@@ -444,8 +444,10 @@ def weighted_rms_recursive(x, dt_s: float, kind: str = "wk", skip: int = 0) -> f
     samples before let the filter settle). What a run reduced while it integrates reports
     (:mod:`regen_suspension.streamed`); :func:`weighted_rms` weights the recorded window's spectrum.
     """
-    return float(math.sqrt(road_pass.filtered_mean_square(np.ascontiguousarray(x, float),
-                                                          weighting_sections(kind, float(dt_s)), int(skip))))
+    x = np.ascontiguousarray(x, float)
+    if not 0 <= int(skip) < x.size:
+        raise ValueError(f"skip = {skip}: must be in [0, {x.size - 1}], a sample of the {x.size} given")
+    return float(math.sqrt(road_pass.filtered_mean_square(x, weighting_sections(kind, float(dt_s)), int(skip))))
 
 
 @functools.lru_cache(maxsize=32)

@@ -309,46 +309,56 @@ def feed(buf, lo, nrows, g0, final, st, c, zero_in_shunt, p, zs, on):
     vector; ``zs``, ``on``: :func:`switch_grid`. Call :func:`finish` after the final feed.
     """
     x = np.empty(N_SIGNALS)
+    s1 = st[T_S1:T_S1 + N_SIGNALS].copy()  # locals: sums kept in st would be stored back at every row
+    s2 = st[T_S2:T_S2 + N_SIGNALS].copy()
+    if lo < nrows and g0 + lo == 0:  # the moments about the first sample: one pass, no cancellation
+        st[T_ACC0] = buf[lo, _AS]
+        st[T_Z0] = buf[lo, _XS] - buf[lo, _XU]
+        st[T_MPREV] = _margin(buf[lo], c)
+    acc0, z0, w = st[T_ACC0], st[T_Z0], c[C_W]
+    sa1, sa2, sz1, sz2 = st[T_SA1], st[T_SA2], st[T_SZ1], st[T_SZ2]
+    zd2, max_z, td2, err2, tg2, peak_re = st[R_ZD2], st[R_MAX_Z], st[R_TD2], st[R_ERR2], st[R_TARGET2], st[R_PEAK_RE]
+    liftoff, m_prev, beyond = st[R_LIFTOFF], st[T_MPREV], st[T_BEYOND]
     for q in range(lo, nrows):
         row = buf[q]
-        g = g0 + q
         z = row[_XS] - row[_XU]
-        if g == 0:  # the moments about the first sample: one pass, no cancellation
-            st[T_ACC0] = row[_AS]
-            st[T_Z0] = z
-        da = row[_AS] - st[T_ACC0]
-        st[T_SA1] += da
-        st[T_SA2] += da * da
-        dz = z - st[T_Z0]
-        st[T_SZ1] += dz
-        st[T_SZ2] += dz * dz
+        da = row[_AS] - acc0
+        sa1 += da
+        sa2 += da * da
+        dz = z - z0
+        sz1 += dz
+        sz2 += dz * dz
         zd = row[_VS] - row[_VU]
         if not abs(zd) < ZD_LIMIT:
-            st[T_BEYOND] = 1.0
-        st[R_ZD2] += zd * zd
-        st[R_MAX_Z] = max(st[R_MAX_Z], abs(z))
-        td = row[_TY] - c[C_W]
-        st[R_TD2] += td * td
+            beyond = 1.0
+        zd2 += zd * zd
+        max_z = max(max_z, abs(z))
+        td = row[_TY] - w
+        td2 += td * td
         e = row[_F] - row[_TG]
-        st[R_ERR2] += e * e
-        st[R_TARGET2] += row[_TG] * row[_TG]
-        if row[_RE] == row[_RE] and row[_RE] > st[R_PEAK_RE]:
-            st[R_PEAK_RE] = row[_RE]
-        m_cur = _margin(row, c)
-        if g > 0:  # metrics.positive_time_fraction of the contact margin
-            m_prev = st[T_MPREV]
-            if m_prev > 0.0 and m_cur > 0.0:
-                st[R_LIFTOFF] += 1.0
-            elif (m_prev > 0.0) != (m_cur > 0.0):
-                st[R_LIFTOFF] += max(max(m_prev, m_cur), 0.0) / (abs(m_prev) + abs(m_cur) + 1e-300)
-        st[T_MPREV] = m_cur
+        err2 += e * e
+        tg2 += row[_TG] * row[_TG]
+        if row[_RE] == row[_RE] and row[_RE] > peak_re:
+            peak_re = row[_RE]
+        m_cur = _margin(row, c)  # metrics.positive_time_fraction of the contact margin (the first row: m_prev = m_cur)
+        if m_prev > 0.0 and m_cur > 0.0:
+            if g0 + q > 0:
+                liftoff += 1.0
+        elif (m_prev > 0.0) != (m_cur > 0.0):
+            liftoff += max(max(m_prev, m_cur), 0.0) / (abs(m_prev) + abs(m_cur) + 1e-300)
+        m_prev = m_cur
         _signals_inline(row, c, x)
-        for s in range(N_SIGNALS):
-            st[T_S1 + s] += x[s]
-            st[T_S2 + s] += x[s] * x[s]
-        if g == 0:
-            for s in range(N_SIGNALS):
-                st[T_FIRST + s] = x[s]
+        for k in range(N_SIGNALS):
+            s1[k] += x[k]
+            s2[k] += x[k] * x[k]
+        if g0 + q == 0:
+            for k in range(N_SIGNALS):
+                st[T_FIRST + k] = x[k]
+    st[T_SA1], st[T_SA2], st[T_SZ1], st[T_SZ2] = sa1, sa2, sz1, sz2
+    st[R_ZD2], st[R_MAX_Z], st[R_TD2], st[R_ERR2], st[R_TARGET2], st[R_PEAK_RE] = zd2, max_z, td2, err2, tg2, peak_re
+    st[R_LIFTOFF], st[T_MPREV], st[T_BEYOND] = liftoff, m_prev, beyond
+    st[T_S1:T_S1 + N_SIGNALS] = s1
+    st[T_S2:T_S2 + N_SIGNALS] = s2
     st[T_ROWS] = g0 + nrows
     if not (c[C_ELECTRICAL] > 0.0 and c[C_CHARGING] > 0.0):  # no interval charges: every one is a trapezoid
         return
@@ -356,14 +366,30 @@ def feed(buf, lo, nrows, g0, final, st, c, zero_in_shunt, p, zs, on):
     last = nrows - 2 if final else nrows - 4  # the last interval (local) whose rows have all come
     k0 = int(st[T_NEXT]) - g0
     jumps = c[C_JUMPS] > 0.0
+    theta = 0.0
     for q in range(k0, last + 1):
-        _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps)
+        ca = rec[q, _MODE] == L.MODE_CHARGING
+        if ca == (rec[q + 1, _MODE] == L.MODE_CHARGING):  # the common interval: one mode, no switch crossed
+            a = rec[q, _VS] - rec[q, _VU]
+            b = rec[q + 1, _VS] - rec[q + 1, _VU]
+            lo_ab, hi_ab = min(a, b), max(a, b)
+            crossed = False
+            for zq in zs:
+                if lo_ab < zq < hi_ab:
+                    crossed = True
+                    break
+            if not crossed:
+                theta += 1.0 if ca else 0.0
+                continue
+        theta += _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps)
+    st[R_THETA] += theta
     st[T_NEXT] = g0 + max(k0, last + 1)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps):
-    """The charging share of interval q of ``rec`` and its correction to the trapezoid (see :func:`segment`)."""
+    """The charging share of interval q of ``rec`` (returned); its correction to the trapezoid (:func:`segment`)
+    goes into ``st``."""
     ca = rec[q, _MODE] == L.MODE_CHARGING
     cb = rec[q + 1, _MODE] == L.MODE_CHARGING
     th = 0.5 * ((1.0 if ca else 0.0) + (1.0 if cb else 0.0))
@@ -377,9 +403,8 @@ def _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps):
     phi = _located_phi(rec, q, p) if (jumps and ca != cb) else -1.0
     if phi >= 0.0:
         th = phi if ca else 1.0 - phi
-    st[R_THETA] += th
     if (ca and cb and th >= 1.0) or ((not ca) and (not cb) and th <= 0.0):
-        return  # the trapezoid, already summed
+        return th  # the trapezoid, already summed
     xa = np.empty(N_SIGNALS)
     xb = np.empty(N_SIGNALS)
     signals(rec[q], c, xa)
@@ -401,6 +426,7 @@ def _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps):
                                       v[5, s] ** 2)
             st[T_CORR + N_SIGNALS + s] += (located_interval(w0, w1, w2, w3, w4, w5, phi)
                                            - segment(w2, w3, ca, cb, th, zis))
+    return th
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -523,30 +549,8 @@ def absorb(s, rows, rec0, skip, nb, geo, seat, consts, zis, P, zs_all, on_all, z
     for r in range(rows.shape[0]):
         row = rows[r]
         inside = rec0 + r >= skip
-        sv = 0.0
-        for k in range(nb):
-            sv += seat[k] * row[3 * k + 2]
-        fx = seat[3] * row[5] if nb > 1 else 0.0
-        fy = seat[3] * row[8] if nb > 2 else 0.0
-        wk = _filter(sv, filt[0], zf[nw])
-        wdx = _filter(fx, filt[1], zf[nw + 1])
-        wdy = _filter(fy, filt[1], zf[nw + 2])
-        if inside:
-            if body[B_N] == 0.0:
-                body[B_ACC0] = sv
-                for k in range(nb):
-                    body[B_ACC0 + 1 + k] = row[3 * k + 2]
-            body[B_N] += 1.0
-            d = sv - body[B_ACC0]
-            body[B_SEAT1] += d
-            body[B_SEAT2] += d * d
-            body[B_WK2] += wk * wk
-            body[B_WDX2] += wdx * wdx
-            body[B_WDY2] += wdy * wdy
-            for k in range(nb):
-                d = row[3 * k + 2] - body[B_ACC0 + 1 + k]
-                body[B_ACC1 + k] += d
-                body[B_ACC2 + k] += d * d
+        if nb > 1:  # a half or full car's body and seat (the quarter car's body is its one corner)
+            _absorb_body(row, inside, nb, nw, seat, filt, zf, body)
         for j in range(nw):
             zb = 0.0
             vb = 0.0
@@ -568,6 +572,35 @@ def absorb(s, rows, rec0, skip, nb, geo, seat, consts, zis, P, zs_all, on_all, z
             ints[0, j] = n + 1
             if n + 1 == wbuf.shape[1]:
                 _feed_wheel(j, False, s, consts, zis, P, zs_all, on_all, zs_off)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _absorb_body(row, inside, nb, nw, seat, filt, zf, body):
+    """One record of a half or full car into its body's sums (``B_*``): each coordinate's and the seat's."""
+    sv = 0.0
+    for k in range(nb):
+        sv += seat[k] * row[3 * k + 2]
+    fx = seat[3] * row[5]
+    fy = seat[3] * row[8] if nb > 2 else 0.0
+    wk = _filter(sv, filt[0], zf[nw])
+    wdx = _filter(fx, filt[1], zf[nw + 1])
+    wdy = _filter(fy, filt[1], zf[nw + 2]) if nb > 2 else 0.0
+    if inside:
+        if body[B_N] == 0.0:
+            body[B_ACC0] = sv
+            for k in range(nb):
+                body[B_ACC0 + 1 + k] = row[3 * k + 2]
+        body[B_N] += 1.0
+        d = sv - body[B_ACC0]
+        body[B_SEAT1] += d
+        body[B_SEAT2] += d * d
+        body[B_WK2] += wk * wk
+        body[B_WDX2] += wdx * wdx
+        body[B_WDY2] += wdy * wdy
+        for k in range(nb):
+            d = row[3 * k + 2] - body[B_ACC0 + 1 + k]
+            body[B_ACC1 + k] += d
+            body[B_ACC2 + k] += d * d
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

@@ -39,7 +39,9 @@ from .roads import SineRoad
 from .simulation import SimulationError, divergence_message, pack_cases, run_all, run_by_shape
 
 CHUNK_STEPS = 2048  #: steps integrated between two reductions
-INPUT_MB = 200.0  #: road inputs of the cases run at once, MB (a batch's cases share the cores)
+#: road inputs of the cases run at once, MB (a batch's cases share the cores): the recorded path holds 100 MB of
+#: records and their inputs at once, so a stream holds no more
+INPUT_MB = 100.0
 
 
 def _context(case, j: int):
