@@ -448,31 +448,30 @@ def finish(st, last_row, c):
     return res
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def road_sums(rec, c, zero_in_shunt, p):
     """Sums of the road metrics' estimators over records ``rec`` (rows of 14 channels), see ``R_*``.
 
     ``c``: :func:`constants`; ``zero_in_shunt[s]``: signal s vanishes in shunt; ``p``: the wheel's
     parameter vector (for the controller's switch velocities). The stream of :func:`feed` over the
-    records as one chunk: the same code as a run reduced while it integrates.
+    records as one chunk: the same code as a run reduced while it integrates. (Plain Python: as a
+    compiled function of its own it would link its callees again, 2.5 s more compile, measured.)
 
     Most intervals neither switch mode nor cross a switch velocity: their mean is the trapezoid, so
     every row goes into plain sums with trapezoid weights, and only the intervals where
     :func:`segment` differs (a switch, a crossing, a located switch) are corrected.
     """
-    lo, hi = -ZD_LIMIT, ZD_LIMIT
-    for q in range(rec.shape[0]):  # the records' whole range: none beyond the grid
-        zd = rec[q, _VS] - rec[q, _VU]
-        lo, hi = min(lo, 1.001 * zd), max(hi, 1.001 * zd)
-    zs, on = switch_grid(p, c[C_ELECTRICAL] > 0.0 and c[C_CHARGING] > 0.0, lo, hi)
+    zd = rec[:, _VS] - rec[:, _VU]  # the records' whole range: no switch velocity beyond the grid
+    lo, hi = min(-ZD_LIMIT, 1.001 * float(zd.min())), max(ZD_LIMIT, 1.001 * float(zd.max()))
+    zs, on = switch_grid(p, bool(c[C_ELECTRICAL] > 0.0 and c[C_CHARGING] > 0.0), lo, hi)
     st = stream_state()
     feed(rec, 0, rec.shape[0], 0, True, st, c, zero_in_shunt, p, zs, on)
     return finish(st, rec[rec.shape[0] - 1], c)
 
 
 def sums(rec, c, zero_in_shunt, p):
-    """:func:`road_sums`, its first compile (or load) in this process under the keyed folder's lock."""
-    jit_cache.ensure_compiled(road_sums, rec[:16], c, zero_in_shunt, p)
+    """:func:`road_sums`, the first compile (or load) of its stream in this process under the keyed folder's lock."""
+    jit_cache.ensure_compiled(feed, rec[:16], 0, 16, 0, True, stream_state(), c, zero_in_shunt, p, np.empty(0),
+                              np.zeros(1, np.bool_))
     return road_sums(rec, c, zero_in_shunt, p)
 
 

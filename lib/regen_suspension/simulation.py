@@ -404,13 +404,13 @@ def pack_cases(chunk: list[Case]) -> tuple:
     wheel_p = [c.wheel_params for c in chunk]
     wheel_off = np.zeros(len(chunk) + 1, np.int64)
     wheel_off[1:] = np.cumsum([x.shape[0] for x in wheel_p])
-    none = np.empty(0)
-    inputs = [(none, none) if isinstance(c.road, SineRoad) else c.inputs() for c in chunk]
-    road_off = np.zeros(len(chunk) + 1, np.int64)
-    road_off[1:] = np.cumsum([x.size for x, _ in inputs])
-    xo_all = np.concatenate([x for x, _ in inputs])
-    vo_all = np.concatenate([v for _, v in inputs])
-    del inputs
+    road_off = np.zeros(len(chunk) + 1, np.int64)  # each wheel's inputs on the half-step grid; none for a sine
+    road_off[1:] = np.cumsum([0 if isinstance(c.road, SineRoad) else c.wheel_params.shape[0] * (2 * c.n_steps + 1)
+                              for c in chunk])
+    xo_all, vo_all = np.empty(road_off[-1]), np.empty(road_off[-1])
+    for q, c in enumerate(chunk):  # filled in place: one case's inputs at a time beside the batch's
+        if road_off[q + 1] > road_off[q]:
+            xo_all[road_off[q]:road_off[q + 1]], vo_all[road_off[q]:road_off[q + 1]] = c.inputs()
     y_off = np.zeros(len(chunk) + 1, np.int64)
     y_off[1:] = np.cumsum([c.y0.size for c in chunk])
     return (np.concatenate(wheel_p), np.concatenate([c.geometry for c in chunk]),
