@@ -116,14 +116,17 @@ def test_the_later_chapters_kernels_are_compiled_ahead_and_only_theirs():
     a fresh process, so no kernel this test process compiled can make it pass)."""
     assert batch.ahead_kinds(["05_feasibility_summary", "07_vehicle_models"]) == ("full", "half")
     assert batch.ahead_kinds(["04_energy_regeneration", "05_feasibility_summary"]) == ()
+    assert batch.ahead_kinds(["06_design_space"]) == ("stream",)  # its grid sweep's streamed quarter car
     code = ("from regen_suspension import jit_cache, unrolled\n"
             "from regen_suspension.workflow import batch\n"
-            "batch.compile_ahead(('half',))\n"
-            "k = unrolled.batches()\n"
-            "print(jit_cache.compiled(k[(2, 2)]), jit_cache.compiled(k[(3, 4)]), jit_cache.compiled(k[(1, 1)]))")
+            "batch.compile_ahead(('half', 'stream'))\n"
+            "k, s = unrolled.batches(), unrolled.streams()\n"
+            "print(jit_cache.compiled(k[(2, 2)]), jit_cache.compiled(k[(3, 4)]), jit_cache.compiled(k[(1, 1)]),\n"
+            "      jit_cache.compiled(s[(1, 1)]), jit_cache.compiled(s[(2, 2)]))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.split() == ["True", "False", "False"]
+    # half car recorded, not the full car, not the quarter car's recorded loop; the quarter car streamed only
+    assert res.stdout.split() == ["True", "False", "False", "True", "False"]
 
 
 def _stream(name, text):

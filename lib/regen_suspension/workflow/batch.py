@@ -288,11 +288,14 @@ START_ORDER = ("02_regenerative_damper", "03_ride_and_tire_loads", "07_vehicle_m
 
 
 #: what a chapter compiles that the others do not: its models' kernels, compiled ahead (:func:`compile_ahead`)
-AHEAD = {"07_vehicle_models": ("full", "half")}
+AHEAD = {"07_vehicle_models": ("full", "half"), "06_design_space": ("stream",)}
 
 
 def compile_ahead(kinds) -> None:
     """Compile (or load) the kernels of the vehicle models ``kinds`` and their metrics: a short city run of each.
+
+    ``"stream"`` is the quarter car's streamed loop (:mod:`regen_suspension.streamed`), which the design
+    space's grid sweep runs on.
 
     The batch runs this in a process of its own beside the first chapters. Those two start with the same
     quarter-car compile, which one of them does under its lock while the other waits; the idle core
@@ -304,8 +307,14 @@ def compile_ahead(kinds) -> None:
     from ..simulation import simulate
     from ..vehicles import thesis_car
 
+    from ..simulation import prepare_case
+    from ..streamed import run_metrics
+
     for kind in kinds:
-        simulate(city_road(length_m=200.0), regenerative(), 50.0, 3.0, vehicle=thesis_car(kind)).metrics()
+        if kind == "stream":
+            run_metrics([prepare_case(city_road(length_m=200.0), regenerative(), 50.0, 3.0)])
+        else:
+            simulate(city_road(length_m=200.0), regenerative(), 50.0, 3.0, vehicle=thesis_car(kind)).metrics()
 
 
 def ahead_kinds(names) -> tuple:
