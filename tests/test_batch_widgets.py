@@ -120,13 +120,14 @@ def test_the_later_chapters_kernels_are_compiled_ahead_and_only_theirs():
     code = ("from regen_suspension import jit_cache, unrolled\n"
             "from regen_suspension.workflow import batch\n"
             "batch.compile_ahead(('half', 'stream'))\n"
-            "k, s = unrolled.batches(), unrolled.streams()\n"
+            "from regen_suspension import road_pass\n"
+            "k = unrolled.batches()\n"
             "print(jit_cache.compiled(k[(2, 2)]), jit_cache.compiled(k[(3, 4)]), jit_cache.compiled(k[(1, 1)]),\n"
-            "      jit_cache.compiled(s[(1, 1)]), jit_cache.compiled(s[(2, 2)]))")
+            "      jit_cache.compiled(road_pass.absorb_batch))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    # half car recorded, not the full car, not the quarter car's recorded loop; the quarter car streamed only
-    assert res.stdout.split() == ["True", "False", "False", "True", "False"]
+    # the half car, not the full car; the stream's quarter car runs the quarter car's loop and the stream's reduction
+    assert res.stdout.split() == ["True", "False", "True", "True"]
 
 
 def _stream(name, text):

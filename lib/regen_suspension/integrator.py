@@ -474,7 +474,9 @@ def run_batch(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_a
     """Run cases in parallel: worker w runs cases ``order[bounds[w]:bounds[w + 1]]`` one after another.
 
     Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` (read only) and
-    ``geos``; ``geos[:, 3]`` is each wheel's input delay for a sine road, s.
+    ``geos``; ``geos[:, 3]`` is each wheel's input delay for a sine road, s. Each finished case's
+    state after its last step replaces its start state in ``y0_all``, so the next call goes on from
+    it (:mod:`regen_suspension.streamed` integrates a chunk of steps at a time).
     """
     for w in prange(bounds.size - 1):
         for q in range(bounds[w], bounds[w + 1]):
@@ -483,7 +485,8 @@ def run_batch(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_a
             a, b = road_off[c], road_off[c + 1]
             status[c] = run_one(params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c], n_steps[c],
                                  xo_all[a:b], vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]), y0_all[y_off[c]:y_off[c + 1]],
-                                 rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]], widths[c], np.empty(0))
+                                 rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]], widths[c],
+                                 y0_all[y_off[c]:y_off[c + 1]])
 
 
 def balance(costs, n_workers: int):

@@ -503,87 +503,87 @@ def _filter(x, coef, z):
     return x
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def stream_begin(nw):
-    """A case's stream on nw wheels: ``(wbuf, wst, ints, zf, body)``.
+def streams(n_cases: int, n_wheels: int) -> tuple:
+    """The streams of a batch of cases on ``n_wheels`` wheels in all: ``(wbuf, wst, ints, zf, body)``.
 
-    ``wbuf[j]``: wheel j's window of corner rows (its carried rows first); ``wst[j]``: its stream
-    (:func:`feed`); ``ints[0, j]`` the rows in its window, ``ints[1, j]`` how many were carried,
-    ``ints[2, j]`` the global window row of its first; ``zf``: the filters' states (each corner's Wk,
-    then the seat's Wk, Wd fore-aft and Wd lateral); ``body``: the body's sums (``B_*``).
+    Wheel i (over the batch's cases, in order): ``wbuf[i]`` its window of corner rows (its carried
+    rows first), ``wst[i]`` its stream (:func:`feed`), ``ints[i]`` = (rows in its window, rows carried,
+    the global window row of its first); case c: ``body[c]`` its body's sums (``B_*``), and filter
+    states ``zf[i + 3 c]`` for each of its corners' Wk, then its seat's Wk, Wd fore-aft and Wd lateral.
     """
-    wst = np.empty((nw, N_STATE))
-    for j in range(nw):
-        wst[j] = stream_state()
-    return (np.empty((nw, CARRY + WINDOW_ROWS, 14)), wst, np.zeros((3, nw), np.int64),
-            np.zeros((nw + 3, N_SECTIONS, 2)), np.zeros(B_SIZE))
+    wst = np.zeros((n_wheels, N_STATE))
+    wst[:, R_PEAK_RE] = -math.inf  # stream_state() for each
+    return (np.empty((n_wheels, CARRY + WINDOW_ROWS, 14)), wst, np.zeros((n_wheels, 3), np.int64),
+            np.zeros((n_wheels + 3 * n_cases, N_SECTIONS, 2)), np.zeros((n_cases, B_SIZE)))
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _feed_wheel(j, final, s, consts, zis, P, zs_all, on_all, zs_off):
-    """Feed wheel j's window to its stream and keep the rows the next intervals need."""
-    wbuf, wst, ints = s[0], s[1], s[2]
-    n = ints[0, j]
-    feed(wbuf[j], ints[1, j], n, ints[2, j], final, wst[j], consts[j], zis, P[j], zs_all[zs_off[j]:zs_off[j + 1]],
-         on_all[zs_off[j] + j:zs_off[j + 1] + j + 1])
+def _feed_wheel(i, final, wbuf, wst, ints, consts, zis, P, zs_all, on_all, zs_offs):
+    """Feed wheel i's window to its stream and keep the rows the next intervals need."""
+    n = ints[i, 0]
+    feed(wbuf[i], ints[i, 1], n, ints[i, 2], final, wst[i], consts[i], zis, P[i], zs_all[zs_offs[i]:zs_offs[i + 1]],
+         on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
     keep = min(CARRY, n)
     for q in range(keep):
-        wbuf[j, q] = wbuf[j, n - keep + q]
-    ints[2, j] += n - keep
-    ints[0, j] = keep
-    ints[1, j] = keep
+        wbuf[i, q] = wbuf[i, n - keep + q]
+    ints[i, 2] += n - keep
+    ints[i, 0] = keep
+    ints[i, 1] = keep
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def absorb(s, rows, rec0, skip, nb, geo, seat, consts, zis, P, zs_all, on_all, zs_off, filt):
-    """Records ``rows`` (a model's, :func:`~regen_suspension.integrator.channel_names`) into stream ``s``.
+def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, zf, body, consts, zis, P, zs_all,
+           on_all, zs_offs):
+    """Records ``rows`` of case c (a model's, :func:`~regen_suspension.integrator.channel_names`) into its streams.
 
     ``rec0``: the record number of ``rows[0]``; records before ``skip`` (the settling time) only run
-    the weighting filters. Each wheel's corner (the body point above it, as
-    :meth:`~regen_suspension.vehicles.VehicleRun.corner` builds it) goes to its window; ``seat``:
-    ``[seat row over the body coordinates (3), seat height]``; ``filt``: ``[Wk, Wd]`` sections.
+    the weighting filters. Each of its wheels ``wa..wb-1`` (over the batch) gets its corner (the body
+    point above it, as :meth:`~regen_suspension.vehicles.VehicleRun.corner` builds it) in its window;
+    ``seat``: ``[seat row over the body coordinates (3), seat height]``; ``filt``: ``[Wk, Wd]`` sections;
+    the streams as :func:`streams` lays them out.
     """
-    wbuf, wst, ints, zf, body = s
-    nw = P.shape[0]
+    nw = wb - wa
+    f0 = wa + 3 * c
     for r in range(rows.shape[0]):
         row = rows[r]
         inside = rec0 + r >= skip
         if nb > 1:  # a half or full car's body and seat (the quarter car's body is its one corner)
-            _absorb_body(row, inside, nb, nw, seat, filt, zf, body)
+            _absorb_body(row, inside, nb, nw, seat, filt, zf, f0, body[c])
         for j in range(nw):
+            i = wa + j
             zb = 0.0
             vb = 0.0
             ab = 0.0
             for k in range(nb):
-                zb += geo[j, k] * row[3 * k]
-                vb += geo[j, k] * row[3 * k + 1]
-                ab += geo[j, k] * row[3 * k + 2]
-            y = _filter(ab, filt[0], zf[j])
+                zb += geos[i, k] * row[3 * k]
+                vb += geos[i, k] * row[3 * k + 1]
+                ab += geos[i, k] * row[3 * k + 2]
+            y = _filter(ab, filt[0], zf[f0 + j])
             if not inside:
                 continue
-            wst[j, T_WK2] += y * y
-            n = ints[0, j]
-            w = wbuf[j, n]
+            wst[i, T_WK2] += y * y
+            n = ints[i, 0]
+            w = wbuf[i, n]
             w[0], w[1], w[2] = zb, vb, ab
             c0 = 3 * nb + 11 * j
             for q in range(11):
                 w[3 + q] = row[c0 + q]
-            ints[0, j] = n + 1
+            ints[i, 0] = n + 1
             if n + 1 == wbuf.shape[1]:
-                _feed_wheel(j, False, s, consts, zis, P, zs_all, on_all, zs_off)
+                _feed_wheel(i, False, wbuf, wst, ints, consts, zis, P, zs_all, on_all, zs_offs)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _absorb_body(row, inside, nb, nw, seat, filt, zf, body):
+def _absorb_body(row, inside, nb, nw, seat, filt, zf, f0, body):
     """One record of a half or full car into its body's sums (``B_*``): each coordinate's and the seat's."""
     sv = 0.0
     for k in range(nb):
         sv += seat[k] * row[3 * k + 2]
     fx = seat[3] * row[5]
     fy = seat[3] * row[8] if nb > 2 else 0.0
-    wk = _filter(sv, filt[0], zf[nw])
-    wdx = _filter(fx, filt[1], zf[nw + 1])
-    wdy = _filter(fy, filt[1], zf[nw + 2]) if nb > 2 else 0.0
+    wk = _filter(sv, filt[0], zf[f0 + nw])
+    wdx = _filter(fx, filt[1], zf[f0 + nw + 1])
+    wdy = _filter(fy, filt[1], zf[f0 + nw + 2]) if nb > 2 else 0.0
     if inside:
         if body[B_N] == 0.0:
             body[B_ACC0] = sv
@@ -602,20 +602,35 @@ def _absorb_body(row, inside, nb, nw, seat, filt, zf, body):
             body[B_ACC2 + k] += d * d
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def stream_end(s, consts, zis, P, zs_all, on_all, zs_off, out):
-    """The case's output (per wheel ``W_SIZE`` entries, then the body's ``B_SIZE``) into ``out``."""
-    wbuf, wst, ints, zf, body = s
-    nw = P.shape[0]
-    for j in range(nw):
-        n = ints[0, j]  # the rows since the last feed, and the intervals it left
-        feed(wbuf[j], ints[1, j], n, ints[2, j], True, wst[j], consts[j], zis, P[j],
-             zs_all[zs_off[j]:zs_off[j + 1]], on_all[zs_off[j] + j:zs_off[j + 1] + j + 1])
-        o = j * W_SIZE
-        out[o:o + N_RESULTS] = finish(wst[j], wbuf[j, max(n - 1, 0)], consts[j])
-        out[o + W_WK2] = wst[j, T_WK2]
-        out[o + W_BEYOND] = wst[j, T_BEYOND]
-    out[nw * W_SIZE:nw * W_SIZE + B_SIZE] = body
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def absorb_batch(out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, wbuf, wst, ints, zf, body,
+                 consts, zis, P, zs_all, on_all, zs_offs, order, bounds):
+    """:func:`absorb` for each case of a batch in parallel: case c's ``nrows[c]`` records at ``out[out_off[c]:]``.
+
+    Worker w takes cases ``order[bounds[w]:bounds[w + 1]]`` (:func:`~regen_suspension.integrator.balance`).
+    """
+    for w in numba.prange(bounds.size - 1):
+        for q in range(bounds[w], bounds[w + 1]):
+            c = order[q]
+            m = nrows[c]
+            if m == 0:
+                continue
+            rows = out[out_off[c]:out_off[c] + m * widths[c]].reshape(m, widths[c])
+            absorb(rows, rec0[c], skips[c], c, wheel_off[c], wheel_off[c + 1], nbs[c], geos, seats[c], filts[c], wbuf,
+                   wst, ints, zf, body, consts, zis[c], P, zs_all, on_all, zs_offs)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def end_batch(wheel_off, wbuf, wst, ints, consts, zis, P, zs_all, on_all, zs_offs, res):
+    """Each wheel's last feed and its output (``res[i]``: its result vector, then ``W_WK2``, ``W_BEYOND``)."""
+    for c in range(wheel_off.size - 1):
+        for i in range(wheel_off[c], wheel_off[c + 1]):
+            n = ints[i, 0]  # the rows since the last feed, and the intervals it left
+            feed(wbuf[i], ints[i, 1], n, ints[i, 2], True, wst[i], consts[i], zis[c], P[i],
+                 zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
+            res[i, :N_RESULTS] = finish(wst[i], wbuf[i, max(n - 1, 0)], consts[i])
+            res[i, W_WK2] = wst[i, T_WK2]
+            res[i, W_BEYOND] = wst[i, T_BEYOND]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

@@ -1,13 +1,12 @@
 """Road cases reduced while they integrate: a run's metrics without its records.
 
 A road case that only needs its metrics (a sweep's point, a speed sweep's case) does not need its
-time series. :func:`run_metrics` integrates each case a chunk of steps at a time
-(``stream_<shape>`` of :mod:`regen_suspension.unrolled`, the same unrolled RK4 loop as a recorded
-run, restarted from the state the last chunk ended in, so every state is the recorded run's to the
-bit) and folds each chunk's records into the metrics while they are in cache
-(:func:`regen_suspension.road_pass.absorb`): only a chunk (2048 steps) of records and each wheel's
-window of :data:`~regen_suspension.road_pass.WINDOW_ROWS` rows are ever held, against 112 bytes a
-step for the whole run.
+time series. :func:`run_metrics` integrates a batch of cases in rounds of :data:`CHUNK_STEPS` steps
+on the recorded path's own batch kernel (each case from the state the last round ended in, so every
+state is the recorded run's to the bit), and folds each round's records into the metrics
+(:func:`regen_suspension.road_pass.absorb_batch`, the cases shared among the cores): only a round's
+records (2048 steps a case) and each wheel's window of :data:`~regen_suspension.road_pass.WINDOW_ROWS`
+rows are ever held, against 112 bytes a step of every case for the whole run.
 
 What it computes, against :func:`~regen_suspension.metrics.road_metrics` of the recorded run
 (``tests/test_streamed.py``, every damper, policy, circuit and model):
@@ -29,11 +28,13 @@ from __future__ import annotations
 import math
 import types
 
+import numba
 import numpy as np
 import pandas as pd
 
+from . import jit_cache, unrolled
 from . import road_pass as RP
-from . import unrolled
+from .integrator import balance
 from .metrics import metrics_from_sums, pass_inputs, weighting_sections
 from .roads import SineRoad
 from .simulation import SimulationError, divergence_message, pack_cases, run_all, run_by_shape
@@ -134,21 +135,15 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
     zs_offs[1:] = np.cumsum([z.size for z in zs])
     zs_all = np.concatenate(zs) if zs_offs[-1] else np.empty(0)
     on_all = np.concatenate(on)
-    sizes = [nw * RP.W_SIZE + RP.B_SIZE for nw in nws]
-    out_off = np.zeros(len(chunk) + 1, np.int64)
-    out_off[1:] = np.cumsum(sizes)
-    res = np.zeros(out_off[-1])
-    status = np.full(len(chunk), -1, np.int64)
-    args = (*pack_cases(chunk), skips, CHUNK_STEPS, np.stack(consts), np.stack(zis), zs_all, on_all, zs_offs,
-            np.stack(filts), np.stack(seats), res, out_off, status)
-    run_by_shape(chunk, unrolled.streams(), None, args)  # every streamable shape has its loop
+    status, res, body, wheel_off = _integrate(chunk, skips, np.stack(consts), np.stack(zis), zs_all, on_all, zs_offs,
+                                              np.stack(filts), np.stack(seats))
     again = []
     for q, c in enumerate(chunk):
         if status[q] >= 0:
             out[idx[q]] = SimulationError(divergence_message(c, int(status[q])))
             continue
-        r = res[out_off[q]:out_off[q + 1]]
         nw = nws[q]
+        r = np.concatenate([res[wheel_off[q]:wheel_off[q + 1]].ravel(), body[q]])
         if any(r[j * RP.W_SIZE + RP.W_BEYOND] > 0.0 for j in range(nw)):
             again.append(idx[q])
             continue
@@ -157,6 +152,67 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
         except Exception as exc:  # noqa: BLE001 - the caller records it beside the case
             out[idx[q]] = exc
     return again
+
+
+def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats):
+    """Integrate the cases ``chunk`` :data:`CHUNK_STEPS` steps a round, every round's records folded into their
+    streams. Returns ``(status, res, body, wheel_off)``: the step each case diverged at (-1: none), each
+    wheel's output (``W_*``) and each case's body sums (``B_*``).
+
+    A round is the recorded path's batch kernel on every case still running, each from the state the
+    last round left in ``y0_all``, then :func:`~regen_suspension.road_pass.absorb_batch` on the round's
+    records: the kernels a recorded run compiles, and one more of a few seconds, against a second copy
+    of each unrolled loop (20 s for the quarter car's, measured) had each case run its own chunks.
+    """
+    (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off, rec, strides,
+     widths) = pack_cases(chunk)
+    n = len(chunk)
+    nws = np.diff(wheel_off)
+    streams = RP.streams(n, int(wheel_off[-1]))
+    cap = CHUNK_STEPS // strides + 2  # records a round writes at most: its steps', and the run's last
+    out_off = np.zeros(n + 1, np.int64)
+    out_off[1:] = np.cumsum(cap * widths)
+    out = np.empty(out_off[-1])
+    status = np.full(n, -1, np.int64)
+    done = np.zeros(n, np.int64)  # steps integrated
+    kernels = unrolled.batches()
+    order, bounds = balance(nst * nws, numba.get_num_threads())
+    while True:
+        live = (done < nst) & (status < 0)
+        if not live.any():
+            break
+        k = np.where(live, np.minimum(CHUNK_STEPS, nst - done), 0)
+        d = done - rec
+        rs = np.where(d <= 0, -d, (strides - d % strides) % strides)  # the first recorded step of the round
+        rs = np.where(live, rs, 1)  # a case not running records nothing (and reads no input)
+        m = nws * np.where(live, 2 * k + 1, 0)  # each wheel's inputs of the round, on the half-step grid
+        r_off = np.zeros(n + 1, np.int64)
+        r_off[1:] = np.cumsum(m)
+        xo, vo = np.empty(r_off[-1]), np.empty(r_off[-1])
+        for c in np.nonzero(live)[0]:
+            ns, mk = 2 * nst[c] + 1, 2 * k[c] + 1
+            for j in range(nws[c]):
+                src = road_off[c] + j * ns + 2 * done[c]
+                dst = r_off[c] + j * mk
+                xo[dst:dst + mk], vo[dst:dst + mk] = xo_all[src:src + mk], vo_all[src:src + mk]
+        st = np.full(n, -1, np.int64)
+        run_by_shape(chunk, kernels, None, (params, geos, inv_ms, nbs, wheel_off, dts, k, r_off, xo, vo, sines, y0_all,
+                                            y_off, rs, strides, widths, out_off, out, st))
+        status = np.where(live & (st >= 0), done + st, status)
+        final = done + k == nst
+        nrows = np.where(rs < k, (k - 1 - rs) // strides + 1, 0)
+        nrows += final & (k >= rs) & ((k - rs) % strides == 0)  # the run's last state, recorded
+        nrows = np.where(live & (st < 0), nrows, 0)
+        rec0 = (done + rs - rec) // strides
+        jit_cache.ensure_compiled(RP.absorb_batch, out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off,
+                                  seats, filts, *streams, consts, zis, params, zs_all, on_all, zs_offs, order[:0],
+                                  np.zeros(1, np.int64))
+        RP.absorb_batch(out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, *streams, consts,
+                        zis, params, zs_all, on_all, zs_offs, order, bounds)
+        done = done + k
+    res = np.zeros((int(wheel_off[-1]), RP.W_SIZE))
+    RP.end_batch(wheel_off, streams[0], streams[1], streams[2], consts, zis, params, zs_all, on_all, zs_offs, res)
+    return status, res, streams[4], wheel_off
 
 
 def _metrics(case, r, nw: int, ctx: list, energy: bool) -> pd.Series:

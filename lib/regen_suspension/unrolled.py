@@ -43,7 +43,6 @@ import numpy as np
 
 from regen_suspension import _layout as L
 from regen_suspension import integrator as S
-from regen_suspension import road_pass as RP
 from regen_suspension._twins import JIT
 
 _wheel_terms = JIT["wheel_terms"]
@@ -447,71 +446,7 @@ def batch_{nb}_{nw}(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off
             status[c] = run_{nb}_{nw}(params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c],
                                   n_steps[c], xo_all[a:b], vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]),
                                   y0_all[y_off[c]:y_off[c + 1]], rec_start[c], stride[c],
-                                  out[out_off[c]:out_off[c + 1]], widths[c], np.empty(0))
-'''
-
-
-def stream_source(nb: int, nw: int) -> str:
-    """``stream_<nb>_<nw>``: cases of one shape integrated a chunk of steps at a time, each chunk's records
-    reduced into the case's metrics (:func:`regen_suspension.road_pass.absorb`) while they are in cache.
-
-    The chunks are ``run_<nb>_<nw>`` from the state the last one ended in, so the states are those of
-    one run to the bit; only a chunk's records are ever held.
-    """
-    return f'''
-
-@numba.njit(cache=True, error_model="numpy")
-def stream_one_{nb}_{nw}(P, geo, inv_m, nb, dt, n_steps, xo, vo, y0, rec_start, stride, width, skip, chunk, consts,
-                     zis, zs_all, on_all, zs_off, filt, seat, out):
-    nw = P.shape[0]
-    s = RP.stream_begin(nw)
-    ns = 2 * n_steps + 1
-    y = y0.copy()
-    y_end = np.empty(y0.size)
-    buf = np.empty((chunk // stride + 2) * width)
-    xc = np.empty(nw * (2 * chunk + 1))
-    vc = np.empty(nw * (2 * chunk + 1))
-    no_sine = np.zeros(2)
-    shifts = np.zeros(nw)
-    n0 = 0
-    while n0 < n_steps:
-        k = min(chunk, n_steps - n0)
-        m = 2 * k + 1
-        for j in range(nw):
-            xc[j * m:(j + 1) * m] = xo[j * ns + 2 * n0:j * ns + 2 * n0 + m]
-            vc[j * m:(j + 1) * m] = vo[j * ns + 2 * n0:j * ns + 2 * n0 + m]
-        rs = rec_start - n0 if rec_start >= n0 else (stride - (n0 - rec_start) % stride) % stride
-        st = run_{nb}_{nw}(P, geo, inv_m, nb, dt, k, xc[:nw * m], vc[:nw * m], no_sine, shifts, y, rs, stride, buf,
-                       width, y_end)
-        if st >= 0:
-            return n0 + st
-        rows = (k - 1 - rs) // stride + 1 if rs < k else 0
-        if n0 + k == n_steps and k >= rs and (k - rs) % stride == 0:  # the run's last state, recorded
-            rows += 1
-        if rows > 0:
-            RP.absorb(s, buf[:rows * width].reshape(rows, width), (n0 + rs - rec_start) // stride, skip, nb, geo,
-                      seat, consts, zis, P, zs_all, on_all, zs_off, filt)
-        y[:] = y_end
-        n0 += k
-    RP.stream_end(s, consts, zis, P, zs_all, on_all, zs_off, out)
-    return -1
-
-
-@numba.njit(parallel=True, cache=True, error_model="numpy")
-def stream_{nb}_{nw}(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all,
-                  y_off, rec_start, stride, widths, skips, chunk, consts, zis, zs_all, on_all, zs_offs, filts, seats,
-                  out, out_off, status, order, bounds):
-    for w in numba.prange(bounds.size - 1):
-        for q in range(bounds[w], bounds[w + 1]):
-            c = order[q]
-            wa, wb = wheel_off[c], wheel_off[c + 1]
-            a, b = road_off[c], road_off[c + 1]
-            za, zb = zs_offs[wa], zs_offs[wb]
-            status[c] = stream_one_{nb}_{nw}(params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c],
-                                         dts[c], n_steps[c], xo_all[a:b], vo_all[a:b], y0_all[y_off[c]:y_off[c + 1]],
-                                         rec_start[c], stride[c], widths[c], skips[c], chunk, consts[wa:wb], zis[c],
-                                         zs_all[za:zb], on_all[za + wa:zb + wb], zs_offs[wa:wb + 1] - za, filts[c],
-                                         seats[c], out[out_off[c]:out_off[c + 1]])
+                                  out[out_off[c]:out_off[c + 1]], widths[c], y0_all[y_off[c]:y_off[c + 1]])
 '''
 
 
@@ -521,25 +456,13 @@ def source() -> str:
         parts.append("\n\n" + located_source(nb, nw))
         parts.append("\n\n" + kernel_source(nb, nw))
         parts.append(batch_source(nb, nw))
-        parts.append(stream_source(nb, nw))
     parts.append("\n\nBATCHES = {" + ", ".join(f"({nb}, {nw}): batch_{nb}_{nw}" for nb, nw in SHAPES) + "}\n")
-    parts.append("STREAMS = {" + ", ".join(f"({nb}, {nw}): stream_{nb}_{nw}" for nb, nw in SHAPES) + "}\n")
     return "".join(parts)
 
 
+@functools.cache
 def batches() -> dict:
     """``{(body coordinates, wheels): parallel batch kernel}``, written and imported on the first call."""
-    return _module().BATCHES
-
-
-def streams() -> dict:
-    """``{(body coordinates, wheels): parallel streamed batch}`` (:func:`stream_source`)."""
-    return _module().STREAMS
-
-
-@functools.cache
-def _module():
-    """The written module, imported (once per process)."""
     path = jit_cache.cache_folder() / "unrolled_kernels.py"
     text = source()
     if not path.is_file() or path.read_text() != text:
@@ -551,4 +474,4 @@ def _module():
     module = importlib.util.module_from_spec(spec)
     sys.modules[MODULE] = module
     spec.loader.exec_module(module)
-    return module
+    return module.BATCHES

@@ -42,12 +42,11 @@ def worker_state() -> dict:
     """What a worker has: its compiled-cache folder, numba's threading layer and the batch integrators' use.
 
     ``signatures`` maps each batch integrator the worker has used (the unrolled loop of each model
-    shape, recorded or streamed, and the generic one) to its number of compiled signatures; ``cache_hits`` and
+    shape, and the generic one) to its number of compiled signatures; ``cache_hits`` and
     ``cache_misses`` count, over the same functions, the signatures loaded from the compiled cache
     and those compiled here.
     """
-    batches = ({f"batch_{nb}_{nw}": fn for (nb, nw), fn in unrolled.batches().items()}
-               | {f"stream_{nb}_{nw}": fn for (nb, nw), fn in unrolled.streams().items()} | {"generic": integrator.run_batch})
+    batches = {f"batch_{nb}_{nw}": fn for (nb, nw), fn in unrolled.batches().items()} | {"generic": integrator.run_batch}
     used = {k: fn for k, fn in batches.items() if fn.signatures}
     return {"code_key": jit_cache.CODE_KEY, "compiled_dir": str(jit_cache.compiled_dir()),
             "cache_path": unrolled.batches()[(1, 1)]._cache._cache_path,
