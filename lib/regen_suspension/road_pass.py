@@ -489,7 +489,6 @@ B_ACC1 = 6  # sum of each body coordinate's acceleration about its first sample,
 B_ACC2 = B_ACC1 + 3
 B_ACC0 = B_ACC2 + 3  # the first samples: the seat's, then each coordinate's
 B_SIZE = B_ACC0 + 4
-WINDOW_ROWS = 2048  #: rows a wheel's window collects before they are fed (:func:`feed`)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -503,37 +502,37 @@ def _filter(x, coef, z):
     return x
 
 
-def streams(n_cases: int, n_wheels: int) -> tuple:
+def streams(n_cases: int, n_wheels: int, window_rows: int) -> tuple:
     """The streams of a batch of cases on ``n_wheels`` wheels in all: ``(wbuf, wst, ints, zf, body)``.
 
-    Wheel i (over the batch's cases, in order): ``wbuf[i]`` its window of corner rows (its carried
-    rows first), ``wst[i]`` its stream (:func:`feed`), ``ints[i]`` = (rows in its window, rows carried,
-    the global window row of its first); case c: ``body[c]`` its body's sums (``B_*``), and filter
-    states ``zf[i + 3 c]`` for each of its corners' Wk, then its seat's Wk, Wd fore-aft and Wd lateral.
+    Wheel i (over the batch's cases, in order): ``wbuf[i]`` its window of corner rows (the
+    :data:`CARRY` rows carried from its last feed first, then up to ``window_rows`` new ones),
+    ``wst[i]`` its stream (:func:`feed`), ``ints[i]`` = (rows in its window, rows carried, the global
+    row number of its first); case c: ``body[c]`` its body's sums (``B_*``), and filter states
+    ``zf[i + 3 c]`` for each of its corners' Wk, then its seat's Wk, Wd fore-aft and Wd lateral.
     """
     wst = np.zeros((n_wheels, N_STATE))
     wst[:, R_PEAK_RE] = -math.inf  # stream_state() for each
-    return (np.empty((n_wheels, CARRY + WINDOW_ROWS, 14)), wst, np.zeros((n_wheels, 3), np.int64),
+    return (np.empty((n_wheels, CARRY + window_rows, 14)), wst, np.zeros((n_wheels, 3), np.int64),
             np.zeros((n_wheels + 3 * n_cases, N_SECTIONS, 2)), np.zeros((n_cases, B_SIZE)))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _feed_wheel(i, final, wbuf, wst, ints, consts, zis, P, zs_all, on_all, zs_offs):
-    """Feed wheel i's window to its stream and keep the rows the next intervals need."""
-    n = ints[i, 0]
-    feed(wbuf[i], ints[i, 1], n, ints[i, 2], final, wst[i], consts[i], zis, P[i], zs_all[zs_offs[i]:zs_offs[i + 1]],
-         on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
+def feed_window(i, final, wbuf, wst, ints, c, zero_in_shunt, p, zs, on) -> None:
+    """Feed wheel i's window (:func:`streams`) to its stream (:func:`feed`) and keep the rows its next intervals need.
+
+    Plain Python over the compiled :func:`feed`, which a recorded run's pass compiles with the same
+    types: a compiled caller would link its own copy of it (the first version's two did: 16 s of
+    compile, measured).
+    """
+    n, lo, g0 = (int(v) for v in ints[i])
+    feed(wbuf[i], lo, n, g0, final, wst[i], c, zero_in_shunt, p, zs, on)
     keep = min(CARRY, n)
-    for q in range(keep):
-        wbuf[i, q] = wbuf[i, n - keep + q]
-    ints[i, 2] += n - keep
-    ints[i, 0] = keep
-    ints[i, 1] = keep
+    wbuf[i, :keep] = wbuf[i, n - keep:n]
+    ints[i] = keep, keep, g0 + n - keep
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, zf, body, consts, zis, P, zs_all,
-           on_all, zs_offs):
+def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, zf, body):
     """Records ``rows`` of case c (a model's, :func:`~regen_suspension.integrator.channel_names`) into its streams.
 
     ``rec0``: the record number of ``rows[0]``; records before ``skip`` (the settling time) only run
@@ -568,9 +567,7 @@ def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, z
             c0 = 3 * nb + 11 * j
             for q in range(11):
                 w[3 + q] = row[c0 + q]
-            ints[i, 0] = n + 1
-            if n + 1 == wbuf.shape[1]:
-                _feed_wheel(i, False, wbuf, wst, ints, consts, zis, P, zs_all, on_all, zs_offs)
+            ints[i, 0] = n + 1  # the window holds a round's records (streams): feed_window empties it after each
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -602,35 +599,21 @@ def _absorb_body(row, inside, nb, nw, seat, filt, zf, f0, body):
             body[B_ACC2 + k] += d * d
 
 
-@numba.njit(parallel=True, cache=True, error_model="numpy")
-def absorb_batch(out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, wbuf, wst, ints, zf, body,
-                 consts, zis, P, zs_all, on_all, zs_offs, order, bounds):
-    """:func:`absorb` for each case of a batch in parallel: case c's ``nrows[c]`` records at ``out[out_off[c]:]``.
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def absorb_batch(cases, out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, wbuf, wst, ints,
+                 zf, body):
+    """:func:`absorb` for the batch's cases ``cases``: case c's ``nrows[c]`` records at ``out[out_off[c]:]``.
 
-    Worker w takes cases ``order[bounds[w]:bounds[w + 1]]`` (:func:`~regen_suspension.integrator.balance`).
+    Without the GIL: threads that take disjoint cases run at once (:mod:`regen_suspension.streamed`).
     """
-    for w in numba.prange(bounds.size - 1):
-        for q in range(bounds[w], bounds[w + 1]):
-            c = order[q]
-            m = nrows[c]
-            if m == 0:
-                continue
-            rows = out[out_off[c]:out_off[c] + m * widths[c]].reshape(m, widths[c])
-            absorb(rows, rec0[c], skips[c], c, wheel_off[c], wheel_off[c + 1], nbs[c], geos, seats[c], filts[c], wbuf,
-                   wst, ints, zf, body, consts, zis[c], P, zs_all, on_all, zs_offs)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def end_batch(wheel_off, wbuf, wst, ints, consts, zis, P, zs_all, on_all, zs_offs, res):
-    """Each wheel's last feed and its output (``res[i]``: its result vector, then ``W_WK2``, ``W_BEYOND``)."""
-    for c in range(wheel_off.size - 1):
-        for i in range(wheel_off[c], wheel_off[c + 1]):
-            n = ints[i, 0]  # the rows since the last feed, and the intervals it left
-            feed(wbuf[i], ints[i, 1], n, ints[i, 2], True, wst[i], consts[i], zis[c], P[i],
-                 zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
-            res[i, :N_RESULTS] = finish(wst[i], wbuf[i, max(n - 1, 0)], consts[i])
-            res[i, W_WK2] = wst[i, T_WK2]
-            res[i, W_BEYOND] = wst[i, T_BEYOND]
+    for q in range(cases.size):
+        c = cases[q]
+        m = nrows[c]
+        if m == 0:
+            continue
+        rows = out[out_off[c]:out_off[c] + m * widths[c]].reshape(m, widths[c])
+        absorb(rows, rec0[c], skips[c], c, wheel_off[c], wheel_off[c + 1], nbs[c], geos, seats[c], filts[c], wbuf,
+               wst, ints, zf, body)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

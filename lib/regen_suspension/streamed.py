@@ -4,9 +4,9 @@ A road case that only needs its metrics (a sweep's point, a speed sweep's case) 
 time series. :func:`run_metrics` integrates a batch of cases in rounds of :data:`CHUNK_STEPS` steps
 on the recorded path's own batch kernel (each case from the state the last round ended in, so every
 state is the recorded run's to the bit), and folds each round's records into the metrics
-(:func:`regen_suspension.road_pass.absorb_batch`, the cases shared among the cores): only a round's
-records (2048 steps a case) and each wheel's window of :data:`~regen_suspension.road_pass.WINDOW_ROWS`
-rows are ever held, against 112 bytes a step of every case for the whole run.
+(:func:`regen_suspension.road_pass.absorb_batch` and :func:`~regen_suspension.road_pass.feed_window`, the
+cases shared among the cores): only a round's records (2048 steps a case) and each wheel's window
+of them are ever held, against 112 bytes a step of every case for the whole run.
 
 What it computes, against :func:`~regen_suspension.metrics.road_metrics` of the recorded run
 (``tests/test_streamed.py``, every damper, policy, circuit and model):
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import types
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -160,58 +161,80 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
     wheel's output (``W_*``) and each case's body sums (``B_*``).
 
     A round is the recorded path's batch kernel on every case still running, each from the state the
-    last round left in ``y0_all``, then :func:`~regen_suspension.road_pass.absorb_batch` on the round's
-    records: the kernels a recorded run compiles, and one more of a few seconds, against a second copy
-    of each unrolled loop (20 s for the quarter car's, measured) had each case run its own chunks.
+    last round left in ``y0_all``, then, on as many threads as numba has, each taking its share of the
+    cases: :func:`~regen_suspension.road_pass.absorb_batch` (the weighting filters and each wheel's
+    window, without the GIL) and :func:`~regen_suspension.road_pass.feed_window` for each of their
+    wheels (a case's last round feeds it as final). So the stream compiles one small kernel beyond
+    what a recorded run compiles: measured cold on a short quarter-car case, 3.6 s after the
+    recorded run's 45 s, where a parallel reduction that called the pass from compiled code took
+    22.4 s on the same day (it linked its own copies of :func:`~regen_suspension.road_pass.feed`), and
+    a second copy of each unrolled loop, the first version, 20 s on a faster one. The sweep's speed
+    is unchanged (64 city cases, six alternating runs: 0.99 of the parallel reduction's wall time).
     """
     (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off, rec, strides,
      widths) = pack_cases(chunk)
     n = len(chunk)
     nws = np.diff(wheel_off)
-    streams = RP.streams(n, int(wheel_off[-1]))
     cap = CHUNK_STEPS // strides + 2  # records a round writes at most: its steps', and the run's last
+    streams = RP.streams(n, int(wheel_off[-1]), int(cap.max()))
+    wbuf, wst, ints = streams[:3]
     out_off = np.zeros(n + 1, np.int64)
     out_off[1:] = np.cumsum(cap * widths)
     out = np.empty(out_off[-1])
     status = np.full(n, -1, np.int64)
     done = np.zeros(n, np.int64)  # steps integrated
     kernels = unrolled.batches()
-    order, bounds = balance(nst * nws, numba.get_num_threads())
-    while True:
-        live = (done < nst) & (status < 0)
-        if not live.any():
-            break
-        k = np.where(live, np.minimum(CHUNK_STEPS, nst - done), 0)
-        d = done - rec
-        rs = np.where(d <= 0, -d, (strides - d % strides) % strides)  # the first recorded step of the round
-        rs = np.where(live, rs, 1)  # a case not running records nothing (and reads no input)
-        m = nws * np.where(live, 2 * k + 1, 0)  # each wheel's inputs of the round, on the half-step grid
-        r_off = np.zeros(n + 1, np.int64)
-        r_off[1:] = np.cumsum(m)
-        xo, vo = np.empty(r_off[-1]), np.empty(r_off[-1])
-        for c in np.nonzero(live)[0]:
-            ns, mk = 2 * nst[c] + 1, 2 * k[c] + 1
-            for j in range(nws[c]):
-                src = road_off[c] + j * ns + 2 * done[c]
-                dst = r_off[c] + j * mk
-                xo[dst:dst + mk], vo[dst:dst + mk] = xo_all[src:src + mk], vo_all[src:src + mk]
-        st = np.full(n, -1, np.int64)
-        run_by_shape(chunk, kernels, None, (params, geos, inv_ms, nbs, wheel_off, dts, k, r_off, xo, vo, sines, y0_all,
-                                            y_off, rs, strides, widths, out_off, out, st))
-        status = np.where(live & (st >= 0), done + st, status)
-        final = done + k == nst
-        nrows = np.where(rs < k, (k - 1 - rs) // strides + 1, 0)
-        nrows += final & (k >= rs) & ((k - rs) % strides == 0)  # the run's last state, recorded
-        nrows = np.where(live & (st < 0), nrows, 0)
-        rec0 = (done + rs - rec) // strides
-        jit_cache.ensure_compiled(RP.absorb_batch, out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off,
-                                  seats, filts, *streams, consts, zis, params, zs_all, on_all, zs_offs, order[:0],
-                                  np.zeros(1, np.int64))
-        RP.absorb_batch(out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, *streams, consts,
-                        zis, params, zs_all, on_all, zs_offs, order, bounds)
-        done = done + k
+    n_threads = max(1, numba.get_num_threads())
+
+    def reduce(cases, nrows, rec0, final):
+        RP.absorb_batch(cases, out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, *streams)
+        for c in cases:
+            for i in range(wheel_off[c], wheel_off[c + 1]):  # each wheel's switch velocities, and one more mode
+                RP.feed_window(i, bool(final[c]), wbuf, wst, ints, consts[i], zis[c], params[i],
+                               zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
+
+    with ThreadPoolExecutor(n_threads) as pool:
+        while True:
+            live = (done < nst) & (status < 0)
+            if not live.any():
+                break
+            k = np.where(live, np.minimum(CHUNK_STEPS, nst - done), 0)
+            d = done - rec
+            rs = np.where(d <= 0, -d, (strides - d % strides) % strides)  # the first recorded step of the round
+            rs = np.where(live, rs, 1)  # a case not running records nothing (and reads no input)
+            m = nws * np.where(live, 2 * k + 1, 0)  # each wheel's inputs of the round, on the half-step grid
+            r_off = np.zeros(n + 1, np.int64)
+            r_off[1:] = np.cumsum(m)
+            xo, vo = np.empty(r_off[-1]), np.empty(r_off[-1])
+            for c in np.nonzero(live)[0]:
+                ns, mk = 2 * nst[c] + 1, 2 * k[c] + 1
+                for j in range(nws[c]):
+                    src = road_off[c] + j * ns + 2 * done[c]
+                    dst = r_off[c] + j * mk
+                    xo[dst:dst + mk], vo[dst:dst + mk] = xo_all[src:src + mk], vo_all[src:src + mk]
+            st = np.full(n, -1, np.int64)
+            run_by_shape(chunk, kernels, None, (params, geos, inv_ms, nbs, wheel_off, dts, k, r_off, xo, vo, sines,
+                                                y0_all, y_off, rs, strides, widths, out_off, out, st))
+            status = np.where(live & (st >= 0), done + st, status)
+            final = done + k == nst
+            nrows = np.where(rs < k, (k - 1 - rs) // strides + 1, 0)
+            nrows += final & (k >= rs) & ((k - rs) % strides == 0)  # the run's last state, recorded
+            nrows = np.where(live & (st < 0), nrows, 0)
+            rec0 = (done + rs - rec) // strides
+            fed = np.nonzero((nrows > 0) | (final & live & (st < 0)))[0]  # a last round feeds as final, rows or none
+            jit_cache.ensure_compiled(RP.absorb_batch, fed[:0], out, out_off, widths, nrows, rec0, skips, nbs, geos,
+                                      wheel_off, seats, filts, *streams)
+            order, bounds = balance(nrows[fed] * nws[fed], n_threads)
+            parts = [fed[order[bounds[w]:bounds[w + 1]]] for w in range(bounds.size - 1)]
+            for f in [pool.submit(reduce, part, nrows, rec0, final) for part in parts]:
+                f.result()
+            done = done + k
     res = np.zeros((int(wheel_off[-1]), RP.W_SIZE))
-    RP.end_batch(wheel_off, streams[0], streams[1], streams[2], consts, zis, params, zs_all, on_all, zs_offs, res)
+    for c in range(n):
+        for i in range(wheel_off[c], wheel_off[c + 1]):
+            res[i, :RP.N_RESULTS] = RP.finish(wst[i], wbuf[i, max(int(ints[i, 0]) - 1, 0)], consts[i])
+            res[i, RP.W_WK2] = wst[i, RP.T_WK2]
+            res[i, RP.W_BEYOND] = wst[i, RP.T_BEYOND]
     return status, res, streams[4], wheel_off
 
 
