@@ -121,13 +121,13 @@ def test_the_later_chapters_kernels_are_compiled_ahead_and_only_theirs():
             "from regen_suspension.workflow import batch\n"
             "batch.compile_ahead(('half', 'stream'))\n"
             "from regen_suspension import road_pass\n"
-            "k = unrolled.batches()\n"
-            "print(jit_cache.compiled(k[(2, 2)]), jit_cache.compiled(k[(3, 4)]), jit_cache.compiled(k[(1, 1)]),\n"
-            "      jit_cache.compiled(road_pass.absorb_batch))")
+            "k, r = unrolled.batches(), unrolled.runs()\n"
+            "print(jit_cache.compiled(k[(2, 2)]), jit_cache.compiled(k[(3, 4)]), jit_cache.compiled(r[(1, 1)]),\n"
+            "      jit_cache.compiled(road_pass.absorb), jit_cache.compiled(k[(1, 1)]))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    # the half car, not the full car; the stream's quarter car runs the quarter car's loop and the stream's reduction
-    assert res.stdout.split() == ["True", "False", "True", "True"]
+    # the half car, not the full car; the stream's quarter car: its loop and the stream's reduction, not its batch kernel
+    assert res.stdout.split() == ["True", "False", "True", "True", "False"]
 
 
 def _stream(name, text):

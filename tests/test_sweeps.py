@@ -98,9 +98,10 @@ def test_dask_local_cluster_gives_identical_results():
     # every worker keys its compiled cache to the source it imported, which is this process's
     assert {s["code_key"] for s in states} == {jit_cache.CODE_KEY}
     assert {s["cache_path"] for s in states} == {str(jit_cache.compiled_dir())}
-    # each model shape's integrator compiled once per worker (quarter, half and full car), not per task
+    # each model shape's integrator compiled once per worker (quarter, half and full car), not per task; every
+    # point is a road case, reduced while it integrates: each shape's one-case loop (streamed), no batch kernel
     assert all(s["signatures"] and set(s["signatures"].values()) == {1} for s in states), states
-    assert set().union(*(s["signatures"] for s in states)) == {"batch_1_1", "batch_2_2", "batch_3_4"}
+    assert set().union(*(s["signatures"] for s in states)) == {"run_1_1", "run_2_2", "run_3_4"}
     assert all(s["threading_layer"] == "omp" for s in states)
     # the serial sweep above filled the shared folder: the workers loaded the integrators, compiled none
     assert all(s["cache_hits"] > 0 and s["cache_misses"] == 0 for s in states), states

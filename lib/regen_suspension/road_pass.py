@@ -470,9 +470,14 @@ def road_sums(rec, c, zero_in_shunt, p):
 
 def sums(rec, c, zero_in_shunt, p):
     """:func:`road_sums`, the first compile (or load) of its stream in this process under the keyed folder's lock."""
-    jit_cache.ensure_compiled(feed, rec[:16], 0, 16, 0, True, stream_state(), c, zero_in_shunt, p, np.empty(0),
-                              np.zeros(1, np.bool_))
+    compile_feed(rec, c, zero_in_shunt, p)
     return road_sums(rec, c, zero_in_shunt, p)
+
+
+def compile_feed(rows, c, zero_in_shunt, p) -> None:
+    """Compile (or load) :func:`feed` under the keyed folder's lock, for rows like ``rows`` (no work done)."""
+    jit_cache.ensure_compiled(feed, rows[:0], 0, 0, 0, False, stream_state(), c, zero_in_shunt, p, np.empty(0),
+                              np.zeros(1, np.bool_))
 
 
 
@@ -521,8 +526,8 @@ def feed_window(i, final, wbuf, wst, ints, c, zero_in_shunt, p, zs, on) -> None:
     """Feed wheel i's window (:func:`streams`) to its stream (:func:`feed`) and keep the rows its next intervals need.
 
     Plain Python over the compiled :func:`feed`, which a recorded run's pass compiles with the same
-    types: a compiled caller would link its own copy of it (the first version's two did: 16 s of
-    compile, measured).
+    types: a compiled caller would link its own copy of it (a parallel reduction and its last feed
+    did: 22.4 s of compile, measured).
     """
     n, lo, g0 = (int(v) for v in ints[i])
     feed(wbuf[i], lo, n, g0, final, wst[i], c, zero_in_shunt, p, zs, on)
@@ -597,23 +602,6 @@ def _absorb_body(row, inside, nb, nw, seat, filt, zf, f0, body):
             d = row[3 * k + 2] - body[B_ACC0 + 1 + k]
             body[B_ACC1 + k] += d
             body[B_ACC2 + k] += d * d
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def absorb_batch(cases, out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, wbuf, wst, ints,
-                 zf, body):
-    """:func:`absorb` for the batch's cases ``cases``: case c's ``nrows[c]`` records at ``out[out_off[c]:]``.
-
-    Without the GIL: threads that take disjoint cases run at once (:mod:`regen_suspension.streamed`).
-    """
-    for q in range(cases.size):
-        c = cases[q]
-        m = nrows[c]
-        if m == 0:
-            continue
-        rows = out[out_off[c]:out_off[c] + m * widths[c]].reshape(m, widths[c])
-        absorb(rows, rec0[c], skips[c], c, wheel_off[c], wheel_off[c + 1], nbs[c], geos, seats[c], filts[c], wbuf,
-               wst, ints, zf, body)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

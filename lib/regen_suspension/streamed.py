@@ -1,12 +1,12 @@
 """Road cases reduced while they integrate: a run's metrics without its records.
 
 A road case that only needs its metrics (a sweep's point, a speed sweep's case) does not need its
-time series. :func:`run_metrics` integrates a batch of cases in rounds of :data:`CHUNK_STEPS` steps
-on the recorded path's own batch kernel (each case from the state the last round ended in, so every
-state is the recorded run's to the bit), and folds each round's records into the metrics
-(:func:`regen_suspension.road_pass.absorb_batch` and :func:`~regen_suspension.road_pass.feed_window`, the
-cases shared among the cores): only a round's records (2048 steps a case) and each wheel's window
-of them are ever held, against 112 bytes a step of every case for the whole run.
+time series. :func:`run_metrics` integrates each case of a batch in rounds of :data:`CHUNK_STEPS`
+steps on the recorded path's own loop for its shape (each round from the state the last one ended
+in, so every state is the recorded run's to the bit), a thread per core taking the cases, and folds
+each round's records into the metrics (:func:`regen_suspension.road_pass.absorb` and
+:func:`~regen_suspension.road_pass.feed_window`): only a round's records (2048 steps a case) and
+each wheel's window of them are ever held, against 112 bytes a step of every case for the whole run.
 
 What it computes, against :func:`~regen_suspension.metrics.road_metrics` of the recorded run
 (``tests/test_streamed.py``, every damper, policy, circuit and model):
@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import types
 from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -35,10 +36,9 @@ import pandas as pd
 
 from . import jit_cache, unrolled
 from . import road_pass as RP
-from .integrator import balance
 from .metrics import metrics_from_sums, pass_inputs, weighting_sections
 from .roads import SineRoad
-from .simulation import SimulationError, divergence_message, pack_cases, run_all, run_by_shape
+from .simulation import SimulationError, divergence_message, pack_cases, run_all
 
 CHUNK_STEPS = 2048  #: steps integrated between two reductions
 #: road inputs of the cases run at once, MB (a batch's cases share the cores): the recorded path holds 100 MB of
@@ -156,20 +156,21 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
 
 
 def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats):
-    """Integrate the cases ``chunk`` :data:`CHUNK_STEPS` steps a round, every round's records folded into their
-    streams. Returns ``(status, res, body, wheel_off)``: the step each case diverged at (-1: none), each
-    wheel's output (``W_*``) and each case's body sums (``B_*``).
+    """Integrate the cases ``chunk``, each :data:`CHUNK_STEPS` steps a round with every round's records folded
+    into its streams. Returns ``(status, res, body, wheel_off)``: the step each case diverged at (-1:
+    none), each wheel's output (``W_*``) and each case's body sums (``B_*``).
 
-    A round is the recorded path's batch kernel on every case still running, each from the state the
-    last round left in ``y0_all``, then, on as many threads as numba has, each taking its share of the
-    cases: :func:`~regen_suspension.road_pass.absorb_batch` (the weighting filters and each wheel's
-    window, without the GIL) and :func:`~regen_suspension.road_pass.feed_window` for each of their
-    wheels (a case's last round feeds it as final). So the stream compiles one small kernel beyond
-    what a recorded run compiles: measured cold on a short quarter-car case, 3.6 s after the
-    recorded run's 45 s, where a parallel reduction that called the pass from compiled code took
-    22.4 s on the same day (it linked its own copies of :func:`~regen_suspension.road_pass.feed`), and
-    a second copy of each unrolled loop, the first version, 20 s on a faster one. The sweep's speed
-    is unchanged (64 city cases, six alternating runs: 0.99 of the parallel reduction's wall time).
+    A thread per core takes the cases one at a time, longest first, and runs each to its end: a
+    round is the shape's loop (``run_<nb>_<nw>``, :func:`~regen_suspension.unrolled.runs`) from the
+    state the last round left in ``y0_all``, then :func:`~regen_suspension.road_pass.absorb` (the
+    weighting filters and each wheel's window) and :func:`~regen_suspension.road_pass.feed_window`
+    for each wheel (as final in the case's last round), all three without the GIL. The threads never
+    wait for each other. Rounds in lockstep over the batch, each a parallel kernel and then the
+    reduction, lost much more to a process beside them (the 64-case city grid with one core kept
+    busy: 1.39 of the recorded path's time in lockstep, one run each; 1.20 in this form, and 1.10
+    with both cores free, farm-bench medians of 4-6 alternating runs). The loops and the pass are
+    the compiled code a recorded run loads (a recorded batch kernel compiles its loop as a function
+    of its own); the stream adds :func:`~regen_suspension.road_pass.absorb`.
     """
     (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off, rec, strides,
      widths) = pack_cases(chunk)
@@ -177,65 +178,71 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
     nws = np.diff(wheel_off)
     cap = CHUNK_STEPS // strides + 2  # records a round writes at most: its steps', and the run's last
     streams = RP.streams(n, int(wheel_off[-1]), int(cap.max()))
-    wbuf, wst, ints = streams[:3]
-    out_off = np.zeros(n + 1, np.int64)
-    out_off[1:] = np.cumsum(cap * widths)
-    out = np.empty(out_off[-1])
+    wbuf, wst, ints, zf, body = streams
+    runs = unrolled.runs()
+
+    def args(c):  # case c's loop and its fixed arguments, as the batch kernels pass them
+        wa, wb = wheel_off[c], wheel_off[c + 1]
+        return (runs[(int(nbs[c]), int(wb - wa))], params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c],
+                nbs[c], dts[c], np.ascontiguousarray(geos[wa:wb, 3]), y0_all[y_off[c]:y_off[c + 1]])
+
+    for q in {(c.n_body, c.wheel_params.shape[0]): q for q, c in enumerate(chunk)}.values():  # compiled or loaded
+        run, p, geo, inv_m, nb, dt, shifts, y = args(q)  # under the keyed folder's lock; no step is taken
+        x0 = np.zeros(int(nws[q]))
+        jit_cache.ensure_compiled(run, p, geo, inv_m, nb, dt, 0, x0, x0, sines[q], shifts, y.copy(), 1, strides[q],
+                                  np.empty(int(widths[q])), widths[q], y.copy())
+        w = int(widths[q])
+        jit_cache.ensure_compiled(RP.absorb, np.empty((0, w)), 0, skips[q], 0, wheel_off[q], wheel_off[q], nbs[q], geos,
+                                  seats[q], filts[q], *streams)
+    RP.compile_feed(wbuf[0], consts[0], zis[0], params[0])
+
+    def one(c):
+        run, p, geo, inv_m, nb, dt, shifts, y = args(c)
+        wa, wb = int(wheel_off[c]), int(wheel_off[c + 1])
+        nw, s, width, r0, n_steps, sine = wb - wa, int(strides[c]), int(widths[c]), int(rec[c]), int(nst[c]), sines[c]
+        ns = 2 * n_steps + 1
+        xs, vs = xo_all[road_off[c]:road_off[c + 1]], vo_all[road_off[c]:road_off[c + 1]]
+        xo, vo = np.empty(nw * (2 * CHUNK_STEPS + 1)), np.empty(nw * (2 * CHUNK_STEPS + 1))
+        out = np.empty(int(cap[c]) * width)
+        grids = [(zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1]) for i in range(wa, wb)]
+        done = 0
+        while done < n_steps:
+            k = min(CHUNK_STEPS, n_steps - done)
+            d = done - r0
+            rs = -d if d <= 0 else (s - d % s) % s  # the round's first recorded step
+            mk = 2 * k + 1  # each wheel's inputs of the round, on the half-step grid
+            if nw == 1:
+                x, v = xs[2 * done:2 * done + mk], vs[2 * done:2 * done + mk]
+            else:
+                for j in range(nw):
+                    xo[j * mk:(j + 1) * mk] = xs[j * ns + 2 * done:j * ns + 2 * done + mk]
+                    vo[j * mk:(j + 1) * mk] = vs[j * ns + 2 * done:j * ns + 2 * done + mk]
+                x, v = xo[:nw * mk], vo[:nw * mk]
+            st = run(p, geo, inv_m, nb, dt, k, x, v, sine, shifts, y, rs, s, out, width, y)
+            if st >= 0:
+                return done + st
+            final = done + k == n_steps
+            m = (k - 1 - rs) // s + 1 if rs < k else 0
+            m += final and k >= rs and (k - rs) % s == 0  # the run's last state, recorded
+            if m:
+                RP.absorb(out[:m * width].reshape(m, width), (done + rs - r0) // s, skips[c], c, wa, wb, nb, geos,
+                          seats[c], filts[c], wbuf, wst, ints, zf, body)
+            for i in range(wa, wb):
+                RP.feed_window(i, final, wbuf, wst, ints, consts[i], zis[c], params[i], *grids[i - wa])
+            done += k
+        return -1
+
+    order = np.argsort(-(nst * nws), kind="stable")
     status = np.full(n, -1, np.int64)
-    done = np.zeros(n, np.int64)  # steps integrated
-    kernels = unrolled.batches()
-    n_threads = max(1, numba.get_num_threads())
-
-    def reduce(cases, nrows, rec0, final):
-        RP.absorb_batch(cases, out, out_off, widths, nrows, rec0, skips, nbs, geos, wheel_off, seats, filts, *streams)
-        for c in cases:
-            for i in range(wheel_off[c], wheel_off[c + 1]):  # each wheel's switch velocities, and one more mode
-                RP.feed_window(i, bool(final[c]), wbuf, wst, ints, consts[i], zis[c], params[i],
-                               zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
-
-    with ThreadPoolExecutor(n_threads) as pool:
-        while True:
-            live = (done < nst) & (status < 0)
-            if not live.any():
-                break
-            k = np.where(live, np.minimum(CHUNK_STEPS, nst - done), 0)
-            d = done - rec
-            rs = np.where(d <= 0, -d, (strides - d % strides) % strides)  # the first recorded step of the round
-            rs = np.where(live, rs, 1)  # a case not running records nothing (and reads no input)
-            m = nws * np.where(live, 2 * k + 1, 0)  # each wheel's inputs of the round, on the half-step grid
-            r_off = np.zeros(n + 1, np.int64)
-            r_off[1:] = np.cumsum(m)
-            xo, vo = np.empty(r_off[-1]), np.empty(r_off[-1])
-            for c in np.nonzero(live)[0]:
-                ns, mk = 2 * nst[c] + 1, 2 * k[c] + 1
-                for j in range(nws[c]):
-                    src = road_off[c] + j * ns + 2 * done[c]
-                    dst = r_off[c] + j * mk
-                    xo[dst:dst + mk], vo[dst:dst + mk] = xo_all[src:src + mk], vo_all[src:src + mk]
-            st = np.full(n, -1, np.int64)
-            run_by_shape(chunk, kernels, None, (params, geos, inv_ms, nbs, wheel_off, dts, k, r_off, xo, vo, sines,
-                                                y0_all, y_off, rs, strides, widths, out_off, out, st))
-            status = np.where(live & (st >= 0), done + st, status)
-            final = done + k == nst
-            nrows = np.where(rs < k, (k - 1 - rs) // strides + 1, 0)
-            nrows += final & (k >= rs) & ((k - rs) % strides == 0)  # the run's last state, recorded
-            nrows = np.where(live & (st < 0), nrows, 0)
-            rec0 = (done + rs - rec) // strides
-            fed = np.nonzero((nrows > 0) | (final & live & (st < 0)))[0]  # a last round feeds as final, rows or none
-            jit_cache.ensure_compiled(RP.absorb_batch, fed[:0], out, out_off, widths, nrows, rec0, skips, nbs, geos,
-                                      wheel_off, seats, filts, *streams)
-            order, bounds = balance(nrows[fed] * nws[fed], n_threads)
-            parts = [fed[order[bounds[w]:bounds[w + 1]]] for w in range(bounds.size - 1)]
-            for f in [pool.submit(reduce, part, nrows, rec0, final) for part in parts]:
-                f.result()
-            done = done + k
+    with ThreadPoolExecutor(max(1, numba.get_num_threads())) as pool:
+        for c, st in zip(order, pool.map(one, order)):
+            status[c] = st
     res = np.zeros((int(wheel_off[-1]), RP.W_SIZE))
-    for c in range(n):
-        for i in range(wheel_off[c], wheel_off[c + 1]):
-            res[i, :RP.N_RESULTS] = RP.finish(wst[i], wbuf[i, max(int(ints[i, 0]) - 1, 0)], consts[i])
-            res[i, RP.W_WK2] = wst[i, RP.T_WK2]
-            res[i, RP.W_BEYOND] = wst[i, RP.T_BEYOND]
-    return status, res, streams[4], wheel_off
+    for i in range(int(wheel_off[-1])):
+        res[i, :RP.N_RESULTS] = RP.finish(wst[i], wbuf[i, max(int(ints[i, 0]) - 1, 0)], consts[i])
+        res[i, RP.W_WK2] = wst[i, RP.T_WK2]
+        res[i, RP.W_BEYOND] = wst[i, RP.T_BEYOND]
+    return status, res, body, wheel_off
 
 
 def _metrics(case, r, nw: int, ctx: list, energy: bool) -> pd.Series:

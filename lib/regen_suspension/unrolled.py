@@ -329,7 +329,7 @@ def kernel_source(nb: int, nw: int) -> str:
     t = [f"t{q}" for q in range(n)]
     L = []
     a = L.append
-    a("@numba.njit(cache=True, error_model=\"numpy\")")
+    a("@numba.njit(cache=True, nogil=True, error_model=\"numpy\")")  # a thread per case: regen_suspension.streamed
     a(f"def run_{nb}_{nw}(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start, stride, out, width, y_end):")
     a(f'    """{nb} body coordinate(s) on {nw} wheel(s): the generic kernel\'s loop, one scalar per entry."""')
     a(f"    mdl = (P, geo, inv_m, nb, np.zeros({nw}, np.int64))")
@@ -457,12 +457,23 @@ def source() -> str:
         parts.append("\n\n" + kernel_source(nb, nw))
         parts.append(batch_source(nb, nw))
     parts.append("\n\nBATCHES = {" + ", ".join(f"({nb}, {nw}): batch_{nb}_{nw}" for nb, nw in SHAPES) + "}\n")
+    parts.append("RUNS = {" + ", ".join(f"({nb}, {nw}): run_{nb}_{nw}" for nb, nw in SHAPES) + "}\n")
     return "".join(parts)
 
 
-@functools.cache
 def batches() -> dict:
     """``{(body coordinates, wheels): parallel batch kernel}``, written and imported on the first call."""
+    return _module().BATCHES
+
+
+def runs() -> dict:
+    """``{(body coordinates, wheels): one case's loop}`` (``run_<nb>_<nw>``, without the GIL), as :func:`batches`."""
+    return _module().RUNS
+
+
+@functools.cache
+def _module():
+    """The kernels' module, written to the keyed folder and imported (once a process)."""
     path = jit_cache.cache_folder() / "unrolled_kernels.py"
     text = source()
     if not path.is_file() or path.read_text() != text:
@@ -474,4 +485,4 @@ def batches() -> dict:
     module = importlib.util.module_from_spec(spec)
     sys.modules[MODULE] = module
     spec.loader.exec_module(module)
-    return module.BATCHES
+    return module

@@ -295,7 +295,7 @@ def compile_ahead(kinds) -> None:
     """Compile (or load) the kernels of the vehicle models ``kinds`` and their metrics: a short city run of each.
 
     ``"stream"`` is what the design space's grid sweep adds to the quarter car's: the reduction of its
-    records while they integrate (:func:`regen_suspension.road_pass.absorb_batch`, :mod:`regen_suspension.streamed`).
+    records while they integrate (:func:`regen_suspension.road_pass.absorb`, :mod:`regen_suspension.streamed`).
 
     The batch runs this in a process of its own beside the first chapters. Those two start with the same
     quarter-car compile, which one of them does under its lock while the other waits; the idle core

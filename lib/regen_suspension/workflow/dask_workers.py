@@ -41,12 +41,14 @@ class NumbaWorkerSetup(WorkerPlugin):
 def worker_state() -> dict:
     """What a worker has: its compiled-cache folder, numba's threading layer and the batch integrators' use.
 
-    ``signatures`` maps each batch integrator the worker has used (the unrolled loop of each model
-    shape, and the generic one) to its number of compiled signatures; ``cache_hits`` and
+    ``signatures`` maps each integrator the worker has used (each model shape's batch kernel and its
+    one-case loop, which a streamed sweep runs, and the generic batch kernel) to its number of compiled
+    signatures; ``cache_hits`` and
     ``cache_misses`` count, over the same functions, the signatures loaded from the compiled cache
     and those compiled here.
     """
-    batches = {f"batch_{nb}_{nw}": fn for (nb, nw), fn in unrolled.batches().items()} | {"generic": integrator.run_batch}
+    batches = ({f"batch_{nb}_{nw}": fn for (nb, nw), fn in unrolled.batches().items()}
+               | {f"run_{nb}_{nw}": fn for (nb, nw), fn in unrolled.runs().items()} | {"generic": integrator.run_batch})
     used = {k: fn for k, fn in batches.items() if fn.signatures}
     return {"code_key": jit_cache.CODE_KEY, "compiled_dir": str(jit_cache.compiled_dir()),
             "cache_path": unrolled.batches()[(1, 1)]._cache._cache_path,
