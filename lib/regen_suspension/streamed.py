@@ -202,9 +202,11 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
         nw, s, width, r0, n_steps, sine = wb - wa, int(strides[c]), int(widths[c]), int(rec[c]), int(nst[c]), sines[c]
         ns = 2 * n_steps + 1
         xs, vs = xo_all[road_off[c]:road_off[c + 1]], vo_all[road_off[c]:road_off[c + 1]]
-        xo, vo = np.empty(nw * (2 * CHUNK_STEPS + 1)), np.empty(nw * (2 * CHUNK_STEPS + 1))
+        if nw > 1:  # a round's inputs, wheel after wheel (one wheel's are a slice of its run's)
+            xo, vo = np.empty(nw * (2 * CHUNK_STEPS + 1)), np.empty(nw * (2 * CHUNK_STEPS + 1))
         out = np.empty(int(cap[c]) * width)
-        grids = [(zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1]) for i in range(wa, wb)]
+        grids = [(zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
+                 for i in range(wa, wb)]
         done = 0
         while done < n_steps:
             k = min(CHUNK_STEPS, n_steps - done)
