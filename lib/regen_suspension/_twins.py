@@ -23,6 +23,15 @@ PHYSICS = (
 )
 
 
+#: numba's ``_nrt=False``: no reference counting of the arrays a function is passed. None of the physics allocates
+#: or returns an array; each takes the parameter row ``p`` and is called four times a step (not inlined), and
+#: numba's refcount pruning leaves an atomic incref/decref pair of ``p`` on each branch of each (numba issues
+#: 2345, 2350). With them the quarter car's conventional road case took 430 ns a step, without them 166-185 (one
+#: thread, the same results to the bit); and two threads integrating slices of one packed parameter array contended
+#: for the one counter.
+NO_REFCOUNT = {"_nrt": False}
+
+
 def _compile_all() -> dict:
     compiled: dict = {}
     for module, names in PHYSICS:
@@ -34,7 +43,7 @@ def _compile_all() -> dict:
             twin.__module__ = module.__name__
             twin.__qualname__ = fn.__qualname__
             twin.__doc__ = fn.__doc__
-            compiled[name] = numba.njit(cache=True, error_model="numpy")(twin)
+            compiled[name] = numba.njit(cache=True, error_model="numpy", **NO_REFCOUNT)(twin)
     return compiled
 
 

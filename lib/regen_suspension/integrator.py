@@ -54,7 +54,7 @@ def _ev(y, u, w, mdl, dy, aux):
     return _evaluate_body_jit(y, u, w, mdl[0], mdl[1], mdl[2], mdl[3], dy, aux, mdl[4])
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _write(row, y, d, aux, u, w, nb):
     """One record: per body coordinate [q, q', q'']; per wheel the 11 wheel channels (:func:`channel_names`)."""
     for k in range(nb):
@@ -99,13 +99,22 @@ WS_STEP = 19  # _located (2 rows)
 WS_ROWS = 21
 
 
-@numba.njit(cache=True, error_model="numpy")
+# The helpers below allocate nothing and are compiled without reference counting (``_nrt=False``, as the physics:
+# regen_suspension._twins.NO_REFCOUNT); only the kernels that allocate (run_one, run_batch, _record) count references.
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _copy(dst, src):
+    """``dst[:] = src`` for two 1-D arrays of one size, without the runtime a slice assignment asks for."""
+    for q in range(dst.size):
+        dst[q] = src[q]
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _quad(u0, u1, u2, s):
     """Quadratic through (0, u0), (1/2, u1), (1, u2), evaluated at s in [0, 1]."""
     return 2.0 * (s - 0.5) * (s - 1.0) * u0 - 4.0 * s * (s - 1.0) * u1 + 2.0 * s * (s - 0.5) * u2
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _interp(uu, s, u, w):
     """Road input under every wheel at fraction s of the step (rows of uu: u0, w0, u1, w1, u2, w2)."""
     for j in range(u.size):
@@ -113,7 +122,7 @@ def _interp(uu, s, u, w):
         w[j] = _quad(uu[1, j], uu[3, j], uu[5, j], s)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
     """One RK4 step over [sa dt, sc dt] of the main step, road input interpolated quadratically.
 
@@ -148,7 +157,7 @@ def _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
     return not (ra == rb and ra == rc and ra == rd)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _wheel_can_jump(p):
     """True where a mode switch makes this wheel's right-hand side jump (not merely kink).
 
@@ -161,7 +170,7 @@ def _wheel_can_jump(p):
     return k > 0.0 and k != L.KINK_CLAMP
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _force_can_jump(P):
     """True where any wheel's right-hand side can jump at a mode switch."""
     for j in range(P.shape[0]):
@@ -170,26 +179,26 @@ def _force_can_jump(P):
     return False
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _kinked_pieces(x, uu, sa, sc, dt, mdl, out, ws):
     """RK4 over [sa, sc] of the step; redone in SUBSTEPS pieces when its stages see a kink."""
     if _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
         _pieces(x, uu, sa, sc, dt, mdl, out, ws)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _pieces(x, uu, sa, sc, dt, mdl, out, ws):
     """RK4 over [sa, sc] of the step in SUBSTEPS equal pieces (result in ``out``)."""
     cur = ws[0][WS_PIECE][: x.size]
-    cur[:] = x
+    _copy(cur, x)
     for m in range(SUBSTEPS):
         qa = sa + (sc - sa) * m / SUBSTEPS
         qc = sa + (sc - sa) * (m + 1.0) / SUBSTEPS
         _rk4_piece(cur, uu, qa, qc, dt, mdl, out, ws)
-        cur[:] = out
+        _copy(cur, out)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def switch_velocity(za, zb, p):
     """Relative velocity (m/s) between za and zb at which the circuit mode switches.
 
@@ -215,7 +224,7 @@ def switch_velocities(za, zb, p):
     return out
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _bisect_mode(lo, hi, p):
     """The relative velocity between lo and hi (modes differ there) where the controller's mode switches."""
     mode_lo = _controller_jit(lo, p)[0]
@@ -232,21 +241,21 @@ MAX_SWITCHES = 4  # mode switches located within one step (then the rest of the 
 SWITCH_TOL = 1e-12  # location of a switch, as a fraction of the step
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _held(hold, modes):
     """Hold every wheel's circuit mode ``modes[j]`` (its force law continued past its switch)."""
     for j in range(hold.size):
         hold[j] = L.FORCE_CHARGING if modes[j] == L.MODE_CHARGING else L.FORCE_SHUNT
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _release(hold):
     """Let the controller choose every wheel's mode again."""
     for j in range(hold.size):
         hold[j] = L.FORCE_NONE
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _modes_at(x, u, w, mdl, modes, ws):
     """Every wheel's circuit mode in state x (no mode held)."""
     _release(mdl[4])
@@ -257,7 +266,7 @@ def _modes_at(x, u, w, mdl, modes, ws):
         modes[j] = aux[j, 4]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, ws):
     """Fraction of the step in [s, sc] where wheel j's Zdot reaches zs (Illinois on the held integration)."""
     q = ws[0][WS_CROSS][: x.size]
@@ -287,7 +296,7 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, ws):
     return b
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
     """RK4 over [sa, sc] of the step with each mode switch located and restarted from.
 
@@ -302,7 +311,7 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
     nw = P.shape[0]
     rows = ws[0]
     x = rows[WS_LOC][: x_in.size]
-    x[:] = x_in
+    _copy(x, x_in)
     y = rows[WS_LOC + 1][: x_in.size]
     modes, end, zs = rows[WS_LOC + 2][:nw], rows[WS_LOC + 3][:nw], rows[WS_LOC + 4][:nw]
     s = sa
@@ -329,18 +338,18 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
                 if first < 0 or b < best:
                     best, first = b, j
         _kinked_pieces(x, uu, s, best, dt, mdl, y, ws)
-        x[:] = y
+        _copy(x, y)
         s = best
         modes[first] = end[first]
         if s >= sc:
             _release(hold)
-            out[:] = x
+            _copy(out, x)
             return
     _release(hold)
     _kinked_pieces(x, uu, s, sc, dt, mdl, out, ws)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _located(x, uu, dt, mdl, out, ws):
     """A step across which the right-hand side can jump: SUBSTEPS pieces, switches located in each.
 
@@ -350,18 +359,18 @@ def _located(x, uu, dt, mdl, out, ws):
     """
     cur = ws[0][WS_STEP][: x.size]
     y = ws[0][WS_STEP + 1][: x.size]
-    cur[:] = x
+    _copy(cur, x)
     for m in range(SUBSTEPS):
         sa = m / SUBSTEPS
         sc = (m + 1.0) / SUBSTEPS
         _release(mdl[4])
         if _rk4_piece(cur, uu, sa, sc, dt, mdl, y, ws):
             _locate_in(cur, uu, sa, sc, dt, mdl, y, ws)
-        cur[:] = y
-    out[:] = cur
+        _copy(cur, y)
+    _copy(out, cur)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _substeps(x, uu, dt, mdl, out, ws):
     """Redo a step that straddles a kink in SUBSTEPS pieces, or locate the switch where the force jumps."""
     if _force_can_jump(mdl[0]):
@@ -464,7 +473,7 @@ def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start,
                 u[j], w[j] = xo[j * ns + 2 * n_steps], vo[j * ns + 2 * n_steps]
         _record(out[r * width:(r + 1) * width], y, u, w, mdl)
     if y_end.size == n:
-        y_end[:] = y
+        _copy(y_end, y)
     return -1
 
 

@@ -83,7 +83,9 @@ def constants(vehicle, generator, circuit, electrical: bool, jumps: bool) -> np.
     return c
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+# _nrt=False (regen_suspension._twins.NO_REFCOUNT): functions that allocate nothing count no references; absorb's
+# per-record views of the batch's shared streams would otherwise take an atomic on one counter from both threads
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def segment(xa, xb, ca, cb, th, zero_in_shunt):
     """The mean of one sample interval: the trapezoid, or the charging and shunt shares of its ends.
 
@@ -99,7 +101,7 @@ def segment(xa, xb, ca, cb, th, zero_in_shunt):
     return th * x_ch + (1.0 - th) * x_sh
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def located_interval(v0, v1, v2, v3, v4, v5, s):
     """Mean over a sample interval with a located switch at fraction s: a trapezoid on each side.
 
@@ -169,7 +171,7 @@ signals = numba.njit(cache=True, nogil=True, error_model="numpy")(_signals)
 _signals_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(_signals)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _clamp(i, re, charging, converter, rc, vc, ech, rb, por):
     """``(i_branch, p_clamp, por)`` with a clamp of voltage vc across the coil (called apart: kept out of the
     common loop, which it slows 2.5-fold even when never taken)."""
@@ -190,7 +192,7 @@ def _margin(row, c):
     return -(c[C_W] + c[C_KT] * (row[_XU] - row[_XO]) + c[C_CT] * (row[_VU] - row[_VO]))
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _located_phi(rec, k, p):
     """Where in interval k a located switch falls (:func:`~regen_suspension.metrics.switch_points`), or -1."""
     n = rec.shape[0]
@@ -212,7 +214,7 @@ def _located_phi(rec, k, p):
     return phi if math.isfinite(phi) else 0.5
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def _clip01(x):
     if x < 0.0:
         return 0.0
@@ -536,7 +538,7 @@ def feed_window(i, final, wbuf, wst, ints, c, zero_in_shunt, p, zs, on) -> None:
     ints[i] = keep, keep, g0 + n - keep
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, zf, body):
     """Records ``rows`` of case c (a model's, :func:`~regen_suspension.integrator.channel_names`) into its streams.
 

@@ -162,7 +162,7 @@ def located_source(nb: int, nw: int) -> str:
     ctx += [f"    im{k} = inv_m[{k}]" for k in range(nb)]
     unpack = [f"    {', '.join(xs)}, = X", f"    {', '.join(uu)}, = UU"]
     none = _tup(["HOLD_NONE"] * nw)
-    jit = "@numba.njit(cache=True, error_model=\"numpy\")"
+    jit = "@numba.njit(cache=True, error_model=\"numpy\", _nrt=False)"  # they allocate nothing: _twins.NO_REFCOUNT
     L = []
     a = L.append
 
