@@ -1,8 +1,10 @@
 """The RK4 main loop unrolled for each common model shape, written from one template when first needed.
 
 The generic kernel (:func:`regen_suspension.integrator.run_one`) keeps the state in small arrays,
-which costs two to three times the arithmetic of the step itself (``make bench``, key
-``unrolled_speedup``: a slider's road case, a full-car road case, the library sweep). The same loop
+which costs it 2.3 and 3.0 times the unrolled loop's time on a slider's quarter-car road case and on
+the library sweep, and 1.24 times on a full-car road case (``make bench``, key ``unrolled_speedup``,
+2026-12-24, once neither counted array references: :data:`regen_suspension._twins.NO_REFCOUNT`;
+before, 3.4, 4.2 and 1.7). The same loop
 written with one scalar per state entry and per wheel input keeps everything in registers. This
 module emits that loop for each shape (body coordinates, wheels) of :data:`SHAPES`, with the very
 operations, in the very order, of the generic kernel, so the results are bit-identical (tested). A

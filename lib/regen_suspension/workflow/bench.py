@@ -88,6 +88,8 @@ unrolled_speedup, unrolled_speedup_detail
     user-facing figures: a slider's road case (60 s of the city road at 50 km/h, quarter car), a
     full-car road case (the same, four wheels) and the library sweep's 64 cases; integration only.
     The smallest of the three is ``unrolled_speedup``; the code generation stays while it is above 1.5.
+    Since the physics counts no array references (:data:`regen_suspension._twins.NO_REFCOUNT`) the
+    full car's figure is below that (1.24 on 2026-12-24; the quarter car's 2.3-3.0).
 warmup_s
     Import plus first calls with an empty compilation cache, in a fresh
     process.
