@@ -39,7 +39,7 @@ import math
 
 import numba
 import numpy as np
-from scipy import optimize, special
+from scipy import special
 
 from . import _layout as L
 from ._twins import JIT
@@ -73,6 +73,8 @@ def saturated_shape(s):
 
 def shape_peak(shape) -> tuple[float, float]:
     """``(s*, shape(s*))``: where a shape of this module peaks (bounded search on 0.05 <= s <= 6)."""
+    from scipy import optimize  # imported here: at the top it was 0.26 s of every kernel's import of the package
+
     res = optimize.minimize_scalar(lambda s: -float(shape(s)), bounds=(0.05, 6.0), method="bounded",
                                    options={"xatol": 1e-10})
     if not res.success:
