@@ -83,8 +83,8 @@ def constants(vehicle, generator, circuit, electrical: bool, jumps: bool) -> np.
     return c
 
 
-# _nrt=False (regen_suspension._twins.NO_REFCOUNT): functions that allocate nothing count no references; absorb's
-# per-record views of the batch's shared streams would otherwise take an atomic on one counter from both threads
+# _nrt=False (regen_suspension._twins.NO_REFCOUNT): the functions that allocate nothing count no references (what
+# that saved here, beside the physics, was within the noise of the 64-case sweep; feed, which allocates, counts them)
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 def segment(xa, xb, ca, cb, th, zero_in_shunt):
     """The mean of one sample interval: the trapezoid, or the charging and shunt shares of its ends.
