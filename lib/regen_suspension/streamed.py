@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import types
 from concurrent.futures import ThreadPoolExecutor
-from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
