@@ -359,8 +359,9 @@ def feed(buf, lo, nrows, g0, final, st, c, zero_in_shunt, p, zs, on):
     st[T_SA1], st[T_SA2], st[T_SZ1], st[T_SZ2] = sa1, sa2, sz1, sz2
     st[R_ZD2], st[R_MAX_Z], st[R_TD2], st[R_ERR2], st[R_TARGET2], st[R_PEAK_RE] = zd2, max_z, td2, err2, tg2, peak_re
     st[R_LIFTOFF], st[T_MPREV], st[T_BEYOND] = liftoff, m_prev, beyond
-    st[T_S1:T_S1 + N_SIGNALS] = s1
-    st[T_S2:T_S2 + N_SIGNALS] = s2
+    for k in range(N_SIGNALS):  # not a slice assignment: its size check compiles an error message (about 4 s, measured)
+        st[T_S1 + k] = s1[k]
+        st[T_S2 + k] = s2[k]
     st[T_ROWS] = g0 + nrows
     if not (c[C_ELECTRICAL] > 0.0 and c[C_CHARGING] > 0.0):  # no interval charges: every one is a trapezoid
         return
