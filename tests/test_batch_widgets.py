@@ -117,16 +117,17 @@ def test_the_later_chapters_kernels_are_compiled_ahead_and_only_theirs():
     assert batch.ahead_kinds(["05_feasibility_summary", "07_vehicle_models"]) == ("full", "half")
     assert batch.ahead_kinds(["04_energy_regeneration", "05_feasibility_summary"]) == ()
     assert batch.ahead_kinds(["06_design_space"]) == ("stream",)  # its grid sweep's streamed quarter car
-    code = ("from regen_suspension import jit_cache, unrolled\n"
+    code = ("from regen_suspension import integrator, jit_cache, unrolled\n"
             "from regen_suspension.workflow import batch\n"
             "batch.compile_ahead(('half', 'stream'))\n"
             "from regen_suspension import road_pass\n"
-            "k, r = unrolled.batches(), unrolled.runs()\n"
-            "print(jit_cache.compiled(k[(2, 2)]), jit_cache.compiled(k[(3, 4)]), jit_cache.compiled(r[(1, 1)]),\n"
-            "      jit_cache.compiled(road_pass.absorb), jit_cache.compiled(k[(1, 1)]))")
+            "r = unrolled.runs()\n"
+            "print(jit_cache.compiled(r[(2, 2)]), jit_cache.compiled(r[(3, 4)]), jit_cache.compiled(r[(1, 1)]),\n"
+            "      jit_cache.compiled(road_pass.absorb), jit_cache.compiled(integrator.run_one))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    # the half car, not the full car; the stream's quarter car: its loop and the stream's reduction, not its batch kernel
+    # the half car's loop, not the full car's; the stream's quarter car: its loop and the stream's reduction; no
+    # case on the generic kernel
     assert res.stdout.split() == ["True", "False", "True", "True", "False"]
 
 

@@ -32,7 +32,7 @@ for name, damper in {dampers}.items():
         out[name]["sweep_cached"] = float(rs.sine_sweep([1.5], 0.01, damper, cache=True).iloc[0]["peak_acc_mps2"])
         out[name]["sweep_fresh"] = float(rs.sine_sweep([1.5], 0.01, damper).iloc[0]["peak_acc_mps2"])
 print(json.dumps(out | {{"code_key": jit_cache.CODE_KEY, "source_key": paths.source_key(),
-                  "cache_path": getattr(getattr(rs.integrator.run_batch, "_cache", None), "_cache_path", "")}}))
+                  "cache_path": getattr(getattr(rs.integrator.run_one, "_cache", None), "_cache_path", "")}}))
 """
 
 #: the dampers the probe runs, by name
@@ -65,9 +65,9 @@ def _copy(root: Path) -> Path:
 def test_the_locator_claims_the_package_and_nothing_else():
     from regen_suspension import integrator, unrolled
 
-    assert integrator.run_batch._cache._cache_path == str(jit_cache.compiled_dir())
+    assert integrator.run_one._cache._cache_path == str(jit_cache.compiled_dir())
     # the unrolled loops, written outside the package into the keyed folder, are claimed too
-    assert unrolled.batches()[(1, 1)]._cache._cache_path == str(jit_cache.compiled_dir())
+    assert unrolled.runs()[(1, 1)]._cache._cache_path == str(jit_cache.compiled_dir())
     assert jit_cache.compiled_dir().name == jit_cache.CODE_KEY
     assert jit_cache.KeyedLocator.from_function(json.dumps, json.__file__) is None
 
@@ -133,7 +133,7 @@ def test_a_second_process_waits_for_the_first_compile_instead_of_compiling_too(t
     import fcntl
     import time
 
-    lock = jit_cache.cache_folder() / ".batch_1_1.lock"  # the quarter car's kernel (unrolled.batches)
+    lock = jit_cache.cache_folder() / ".run_1_1.lock"  # the quarter car's loop (unrolled.runs)
     script = ("import regen_suspension as rs\n"
               "print(float(rs.simulate(rs.SineRoad(0.01, 1.5), rs.linear(), duration_s=1.0).df.xs_m.abs().max()))\n")
     with open(lock, "a+") as fh:

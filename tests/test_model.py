@@ -231,14 +231,9 @@ def test_sweep_keeps_finished_cases_when_one_fails():
     assert np.isfinite(df.loc[[0, 2], "acc_trans"]).all() and math.isnan(df.loc[1, "acc_trans"])
 
 
-def test_balanced_batches_give_the_results_of_single_runs():
-    # the cases of one batch are shared among the cores longest first (LPT); each case must come out
-    # bit-identical to a run of its own, whatever worker ran it and whatever ran beside it
-    from regen_suspension.integrator import balance
-
-    order, bounds = balance([10, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1], 2)
-    loads = [sum([10, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1][c] for c in order[bounds[w]:bounds[w + 1]]) for w in range(2)]
-    assert sorted(order.tolist()) == list(range(11)) and loads == [10, 10]
+def test_batches_give_the_results_of_single_runs():
+    # the cases of one batch are shared among the cores (a thread each, longest first); each case must come
+    # out bit-identical to a run of its own, whatever thread ran it and whatever ran beside it
     road = rs.city_road(length_m=300.0)
     cases = [prepare_case(road, rs.regenerative(), 20.0, 20.0)] + \
         [prepare_case(rs.SineRoad(0.01, f), rs.conventional(), None, 3.0) for f in (1.0, 3.0, 9.0)]

@@ -99,7 +99,7 @@ def test_dask_local_cluster_gives_identical_results():
     assert {s["code_key"] for s in states} == {jit_cache.CODE_KEY}
     assert {s["cache_path"] for s in states} == {str(jit_cache.compiled_dir())}
     # each model shape's integrator compiled once per worker (quarter, half and full car), not per task; every
-    # point is a road case, reduced while it integrates: each shape's one-case loop (streamed), no batch kernel
+    # point is a road case, reduced while it integrates: each shape's one-case loop (streamed), not the generic kernel
     assert all(s["signatures"] and set(s["signatures"].values()) == {1} for s in states), states
     assert set().union(*(s["signatures"] for s in states)) == {"run_1_1", "run_2_2", "run_3_4"}
     assert all(s["threading_layer"] == "omp" for s in states)

@@ -441,7 +441,7 @@ def test_unrolled_kernels_are_the_generic_kernel_to_the_last_bit(city):
     # the unrolled loops are written from the template into the keyed compiled folder, not the package
     from regen_suspension import jit_cache, simulation, unrolled
 
-    kernels = unrolled.batches()
+    kernels = unrolled.runs()
     written = Path(sys.modules[unrolled.MODULE].__file__)
     assert written.parent == jit_cache.cache_folder() and jit_cache.CODE_KEY in written.parts
     assert written.read_text() == unrolled.source()

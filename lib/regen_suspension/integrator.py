@@ -2,9 +2,10 @@
 
 One case is integrated by :func:`run_one` (any shape: the quarter car is one body coordinate on one
 wheel, the half and full cars two and three on two and four wheels, all through
-:func:`regen_suspension.model.evaluate_body`); :func:`run_batch` runs a batch of cases in parallel,
-one worker thread per core. :mod:`regen_suspension.unrolled` writes the same main loop with one scalar
-per state entry for each common shape (2.3-3.1 times faster, measured by ``make bench``); both call the
+:func:`regen_suspension.model.evaluate_body`), without the GIL:
+:func:`regen_suspension.simulation.run_loops` runs a batch of cases on one Python thread per core.
+:mod:`regen_suspension.unrolled` writes the same main loop with one scalar per state entry for each
+common shape (2.3-3.0 times faster on the quarter car, measured by ``make bench``); both call the
 refinements below for a step that straddles a kink or a jump of the right-hand side.
 
 Road inputs are sampled on the half-step grid, so the RK4 stages see the exact input. A step whose
@@ -24,7 +25,6 @@ import os
 
 import numba
 import numpy as np
-from numba import prange
 
 from . import _layout as L
 from ._twins import JIT
@@ -100,7 +100,7 @@ WS_ROWS = 21
 
 
 # The helpers below allocate nothing and are compiled without reference counting (``_nrt=False``, as the physics:
-# regen_suspension._twins.NO_REFCOUNT); only the kernels that allocate (run_one, run_batch, _record) count references.
+# regen_suspension._twins.NO_REFCOUNT); only the kernels that allocate (run_one, _record) count references.
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _copy(dst, src):
     """``dst[:] = src`` for two 1-D arrays of one size, without the runtime a slice assignment asks for."""
@@ -379,7 +379,7 @@ def _substeps(x, uu, dt, mdl, out, ws):
         _pieces(x, uu, 0.0, 1.0, dt, mdl, out, ws)  # the full step was seen to straddle
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy")  # a thread per case: simulation.run_loops
 def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start, stride, out, width, y_end):
     """Integrate one case (any model) with RK4; return -1, or the step at which it diverged.
 
@@ -475,48 +475,6 @@ def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start,
     if y_end.size == n:
         _copy(y_end, y)
     return -1
-
-
-@numba.njit(parallel=True, cache=True, error_model="numpy")
-def run_batch(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off,
-              rec_start, stride, widths, out_off, out, status, order, bounds):
-    """Run cases in parallel: worker w runs cases ``order[bounds[w]:bounds[w + 1]]`` one after another.
-
-    Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` (read only) and
-    ``geos``; ``geos[:, 3]`` is each wheel's input delay for a sine road, s. Each finished case's
-    state after its last step replaces its start state in ``y0_all``, so the next call goes on from
-    it (:mod:`regen_suspension.streamed` integrates a chunk of steps at a time).
-    """
-    for w in prange(bounds.size - 1):
-        for q in range(bounds[w], bounds[w + 1]):
-            c = order[q]
-            wa, wb = wheel_off[c], wheel_off[c + 1]
-            a, b = road_off[c], road_off[c + 1]
-            status[c] = run_one(params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c], n_steps[c],
-                                 xo_all[a:b], vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]), y0_all[y_off[c]:y_off[c + 1]],
-                                 rec_start[c], stride[c], out[out_off[c]:out_off[c + 1]], widths[c],
-                                 y0_all[y_off[c]:y_off[c + 1]])
-
-
-def balance(costs, n_workers: int):
-    """Cases shared among workers, longest first to the least loaded (LPT): ``(order, bounds)``.
-
-    Worker w runs ``order[bounds[w]:bounds[w + 1]]``. With cases of very different lengths (a long
-    road run beside short sine cases, or 10 and 80 km/h in one sweep) an even split by count would
-    leave one core idle while the other finishes. Results do not depend on the assignment.
-    """
-    costs = np.asarray(costs, float)
-    n = max(1, min(int(n_workers), costs.size))
-    loads = np.zeros(n)
-    lists = [[] for _ in range(n)]
-    for c in np.argsort(-costs, kind="stable"):
-        w = int(np.argmin(loads))
-        lists[w].append(int(c))
-        loads[w] += costs[c]
-    order = np.array([c for lst in lists for c in sorted(lst)], np.int64)
-    bounds = np.zeros(n + 1, np.int64)
-    bounds[1:] = np.cumsum([len(lst) for lst in lists])
-    return order, bounds
 
 
 @numba.njit(cache=True, error_model="numpy")

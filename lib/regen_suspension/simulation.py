@@ -38,10 +38,10 @@ import numpy as np
 import pandas as pd
 
 from . import _layout as L
-from . import jit_cache, metrics, unrolled
+from . import integrator, jit_cache, metrics, unrolled
 from .circuit import power_split
 from .dampers import Damper, as_damper, regenerative
-from .integrator import DIVERGENCE_BOUND, N_WHEEL_CH, balance, run_batch
+from .integrator import DIVERGENCE_BOUND, N_WHEEL_CH
 from .linear_model import fastest_rate
 from .model import N_STATE, STATE_LAYOUT, pack_params
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, check_positive,
@@ -382,7 +382,7 @@ def run_batches(cases: list[Case], memory_mb: float = 100.0, generic: bool = Fal
         out_off[1:] = np.cumsum(sizes[i:j])
         out = buf[: out_off[-1]]
         status = np.full(len(chunk), -1, np.int64)
-        run_by_shape(chunk, {} if generic else unrolled.batches(), run_batch, (*packed, out_off, out, status))
+        run_loops(chunk, packed, out_off, out, status, generic)
         batch = []
         for q in range(len(chunk)):
             rows = out[out_off[q]:out_off[q + 1]].reshape(-1, int(widths[q]))
@@ -394,7 +394,7 @@ def run_batches(cases: list[Case], memory_mb: float = 100.0, generic: bool = Fal
 
 
 def pack_cases(chunk: list[Case]) -> tuple:
-    """The cases' arrays as the batch kernels take them, in their order: ``(params, geos, inv_ms, nbs,
+    """The cases' arrays as :func:`loop_args` takes them, in their order: ``(params, geos, inv_ms, nbs,
     wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off, rec_start, stride, widths)``.
 
     Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` and ``geos``, its road inputs
@@ -421,21 +421,61 @@ def pack_cases(chunk: list[Case]) -> tuple:
             np.array([c.width for c in chunk], np.int64))
 
 
-def run_by_shape(chunk: list[Case], kernels: dict, fallback, args: tuple) -> None:
-    """Each model shape's cases of ``chunk`` on its kernel (``kernels[(n_body, n_wheels)]``, else ``fallback``).
+def loop_args(packed: tuple, c: int, out: np.ndarray) -> tuple:
+    """Case c's arguments to its loop (:func:`~regen_suspension.integrator.run_one`, or its shape's
+    ``run_<nb>_<nw>``), from :func:`pack_cases`' arrays, recording into ``out``.
 
-    ``args``: the kernel's arguments before the last two, which are the cases it runs, in the order
-    that shares them among the cores (longest first, :func:`~regen_suspension.integrator.balance`), and
-    the workers' bounds in it.
+    The loop leaves the state after its last step in the case's slice of ``y0_all``, so the next
+    call goes on from it (:mod:`regen_suspension.streamed` integrates a chunk of steps at a time).
+    """
+    (params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off, rec_start,
+     stride, widths) = packed
+    wa, wb = wheel_off[c], wheel_off[c + 1]
+    a, b = road_off[c], road_off[c + 1]
+    y = y0_all[y_off[c]:y_off[c + 1]]
+    return (params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c], n_steps[c], xo_all[a:b],
+            vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]), y, rec_start[c], stride[c], out, widths[c], y)
+
+
+def loop_of(case_shape: tuple, generic: bool = False):
+    """The loop a case of shape ``(n_body, n_wheels)`` runs on: its unrolled loop, else the generic kernel."""
+    return integrator.run_one if generic else unrolled.runs().get(case_shape, integrator.run_one)
+
+
+def ensure_loop(run, args: tuple) -> None:
+    """Compile or load ``run`` for a case's :func:`loop_args` under the keyed folder's lock, taking no step."""
+    p, geo, inv_m, nb, dt, _, _, _, sine, shifts, y, _, stride, out, width, _ = args
+    x0 = np.zeros(p.shape[0])
+    jit_cache.ensure_compiled(run, p, geo, inv_m, nb, dt, 0, x0, x0, sine, shifts, y.copy(), 1, stride,
+                              np.empty(int(width)), width, y.copy())
+
+
+def run_loops(chunk: list[Case], packed: tuple, out_off: np.ndarray, out: np.ndarray, status: np.ndarray,
+              generic: bool = False) -> None:
+    """Run the cases ``chunk`` (packed by :func:`pack_cases`) to their ends, recording into ``out``.
+
+    One Python thread per core (``numba.get_num_threads()``) takes the cases one at a time, longest
+    first, and runs each on its loop (:func:`loop_of`), which holds no GIL: no core waits for a static
+    share of another's. ``status[c]``: -1, or the step at which case c diverged. The results do not
+    depend on which thread ran a case (tested). Each loop is compiled or loaded first, under the
+    keyed folder's lock (:func:`ensure_loop`), so threads never compile.
     """
     shapes = [(c.n_body, c.wheel_params.shape[0]) for c in chunk]
+    for q in {sh: q for q, sh in enumerate(shapes)}.values():
+        ensure_loop(loop_of(shapes[q], generic), loop_args(packed, q, out[out_off[q]:out_off[q + 1]]))
+
+    def one(c):
+        status[c] = loop_of(shapes[c], generic)(*loop_args(packed, c, out[out_off[c]:out_off[c + 1]]))
+
     costs = np.array([c.n_steps * c.wheel_params.shape[0] for c in chunk], float)
-    for shape in dict.fromkeys(shapes):
-        sel = np.array([q for q, sh in enumerate(shapes) if sh == shape], np.int64)
-        order, bounds = balance(costs[sel], numba.get_num_threads())
-        run = kernels.get(shape, fallback)
-        jit_cache.ensure_compiled(run, *args, sel[order][:0], np.zeros(1, np.int64))  # no worker: no work
-        run(*args, sel[order], bounds)
+    order = np.argsort(-costs, kind="stable")
+    threads = max(1, min(numba.get_num_threads(), len(chunk)))
+    if threads == 1:
+        for c in order:
+            one(c)
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(one, order))  # list: raises what a case raised
 
 
 def divergence_message(case: Case, step: int) -> str:

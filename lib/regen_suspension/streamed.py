@@ -37,7 +37,7 @@ from . import jit_cache, unrolled
 from . import road_pass as RP
 from .metrics import metrics_from_sums, pass_inputs, weighting_sections
 from .roads import SineRoad
-from .simulation import SimulationError, divergence_message, pack_cases, run_all
+from .simulation import SimulationError, divergence_message, ensure_loop, loop_args, pack_cases, run_all
 
 CHUNK_STEPS = 2048  #: steps integrated between two reductions
 #: road inputs of the cases run at once, MB (a batch's cases share the cores): the recorded path holds 100 MB of
@@ -168,11 +168,12 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
     reduction, lost much more to a process beside them (the 64-case city grid with one core kept
     busy: 1.39 of the recorded path's time in lockstep, one run each; 1.20 in this form, and 1.10
     with both cores free, farm-bench medians of 4-6 alternating runs). The loops and the pass are
-    the compiled code a recorded run loads (a recorded batch kernel compiles its loop as a function
-    of its own); the stream adds :func:`~regen_suspension.road_pass.absorb`.
+    the compiled code a recorded run loads (:func:`~regen_suspension.simulation.run_loops` runs the
+    same loops, a case a call); the stream adds :func:`~regen_suspension.road_pass.absorb`.
     """
+    packed = pack_cases(chunk)
     (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off, rec, strides,
-     widths) = pack_cases(chunk)
+     widths) = packed
     n = len(chunk)
     nws = np.diff(wheel_off)
     cap = CHUNK_STEPS // strides + 2  # records a round writes at most: its steps', and the run's last
@@ -180,16 +181,12 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
     wbuf, wst, ints, zf, body = streams
     runs = unrolled.runs()
 
-    def args(c):  # case c's loop and its fixed arguments, as the batch kernels pass them
-        wa, wb = wheel_off[c], wheel_off[c + 1]
-        return (runs[(int(nbs[c]), int(wb - wa))], params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c],
-                nbs[c], dts[c], np.ascontiguousarray(geos[wa:wb, 3]), y0_all[y_off[c]:y_off[c + 1]])
+    def args(c):  # case c's loop and its fixed arguments (simulation.loop_args)
+        p, geo, inv_m, nb, dt, _, _, _, _, shifts, y = loop_args(packed, c, None)[:11]
+        return runs[(int(nb), p.shape[0])], p, geo, inv_m, nb, dt, shifts, y
 
     for q in {(c.n_body, c.wheel_params.shape[0]): q for q, c in enumerate(chunk)}.values():  # compiled or loaded
-        run, p, geo, inv_m, nb, dt, shifts, y = args(q)  # under the keyed folder's lock; no step is taken
-        x0 = np.zeros(int(nws[q]))
-        jit_cache.ensure_compiled(run, p, geo, inv_m, nb, dt, 0, x0, x0, sines[q], shifts, y.copy(), 1, strides[q],
-                                  np.empty(int(widths[q])), widths[q], y.copy())
+        ensure_loop(args(q)[0], loop_args(packed, q, np.empty(0)))  # under the keyed folder's lock; no step is taken
         w = int(widths[q])
         jit_cache.ensure_compiled(RP.absorb, np.empty((0, w)), 0, skips[q], 0, wheel_off[q], wheel_off[q], nbs[q], geos,
                                   seats[q], filts[q], *streams)

@@ -14,7 +14,7 @@ step goes to the shape's located refinement (:func:`located_source`: the generic
 :func:`~regen_suspension.integrator._located` with the state in scalars: a fixed-Re case on the
 city road switches mode in 1 to 2.5 % of its steps, and each located switch costs tens of RK4 pieces).
 
-Nothing generated is kept in the package: :func:`batches` writes the source into this process's
+Nothing generated is kept in the package: :func:`runs` writes the source into this process's
 compiled-code folder (:func:`regen_suspension.jit_cache.cache_folder`, named after the code key,
 which covers this template and everything the loop calls), imports it from there and caches its
 compiled code beside it. An edit gives a new key, hence a new file and a fresh compile.
@@ -433,43 +433,18 @@ def kernel_source(nb: int, nw: int) -> str:
     return "\n".join(L) + "\n"
 
 
-def batch_source(nb: int, nw: int) -> str:
-    """``batch_<nb>_<nw>``: the cases of one shape in parallel, as :func:`~regen_suspension.integrator.run_batch`."""
-    return f'''
-
-@numba.njit(parallel=True, cache=True, error_model="numpy")
-def batch_{nb}_{nw}(params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off,
-              rec_start, stride, widths, out_off, out, status, order, bounds):
-    for w in numba.prange(bounds.size - 1):
-        for q in range(bounds[w], bounds[w + 1]):
-            c = order[q]
-            wa, wb = wheel_off[c], wheel_off[c + 1]
-            a, b = road_off[c], road_off[c + 1]
-            status[c] = run_{nb}_{nw}(params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c],
-                                  n_steps[c], xo_all[a:b], vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]),
-                                  y0_all[y_off[c]:y_off[c + 1]], rec_start[c], stride[c],
-                                  out[out_off[c]:out_off[c + 1]], widths[c], y0_all[y_off[c]:y_off[c + 1]])
-'''
-
-
 def source() -> str:
     parts = [HEADER]
     for nb, nw in SHAPES:
         parts.append("\n\n" + located_source(nb, nw))
         parts.append("\n\n" + kernel_source(nb, nw))
-        parts.append(batch_source(nb, nw))
-    parts.append("\n\nBATCHES = {" + ", ".join(f"({nb}, {nw}): batch_{nb}_{nw}" for nb, nw in SHAPES) + "}\n")
-    parts.append("RUNS = {" + ", ".join(f"({nb}, {nw}): run_{nb}_{nw}" for nb, nw in SHAPES) + "}\n")
+    parts.append("\n\nRUNS = {" + ", ".join(f"({nb}, {nw}): run_{nb}_{nw}" for nb, nw in SHAPES) + "}\n")
     return "".join(parts)
 
 
-def batches() -> dict:
-    """``{(body coordinates, wheels): parallel batch kernel}``, written and imported on the first call."""
-    return _module().BATCHES
-
-
 def runs() -> dict:
-    """``{(body coordinates, wheels): one case's loop}`` (``run_<nb>_<nw>``, without the GIL), as :func:`batches`."""
+    """``{(body coordinates, wheels): one case's loop}`` (``run_<nb>_<nw>``, without the GIL), written and imported
+    on the first call; :func:`regen_suspension.simulation.run_loops` runs a batch of cases on them, a thread per core."""
     return _module().RUNS
 
 

@@ -39,19 +39,18 @@ class NumbaWorkerSetup(WorkerPlugin):
 
 
 def worker_state() -> dict:
-    """What a worker has: its compiled-cache folder, numba's threading layer and the batch integrators' use.
+    """What a worker has: its compiled-cache folder, numba's threading layer and the integrators' use.
 
-    ``signatures`` maps each integrator the worker has used (each model shape's batch kernel and its
-    one-case loop, which a streamed sweep runs, and the generic batch kernel) to its number of compiled
+    ``signatures`` maps each integrator the worker has used (each model shape's one-case loop, which
+    recorded and streamed runs call, and the generic kernel) to its number of compiled
     signatures; ``cache_hits`` and
     ``cache_misses`` count, over the same functions, the signatures loaded from the compiled cache
     and those compiled here.
     """
-    batches = ({f"batch_{nb}_{nw}": fn for (nb, nw), fn in unrolled.batches().items()}
-               | {f"run_{nb}_{nw}": fn for (nb, nw), fn in unrolled.runs().items()} | {"generic": integrator.run_batch})
-    used = {k: fn for k, fn in batches.items() if fn.signatures}
+    loops = {f"run_{nb}_{nw}": fn for (nb, nw), fn in unrolled.runs().items()} | {"generic": integrator.run_one}
+    used = {k: fn for k, fn in loops.items() if fn.signatures}
     return {"code_key": jit_cache.CODE_KEY, "compiled_dir": str(jit_cache.compiled_dir()),
-            "cache_path": unrolled.batches()[(1, 1)]._cache._cache_path,
+            "cache_path": unrolled.runs()[(1, 1)]._cache._cache_path,
             "threading_layer": numba.config.THREADING_LAYER,
             "signatures": {k: len(fn.signatures) for k, fn in used.items()},
             "cache_hits": sum(sum(fn._cache_hits.values()) for fn in used.values()),
