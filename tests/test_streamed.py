@@ -153,3 +153,20 @@ def test_the_switch_grid_finds_the_recorded_pass_switches():
     assert own.size >= 2  # the run does cross the thresholds
     inside = fixed[(fixed > zd.min() - 1e-3) & (fixed < zd.max() + 1e-3)]
     np.testing.assert_allclose(inside, own, rtol=0, atol=1e-12)  # both bisected to ~1e-13 m/s
+
+
+def test_a_case_whose_zdot_leaves_the_switch_grid_is_run_recorded():
+    # the stream cuts each interval at the mode switches it found once over |Zdot| < ZD_LIMIT (5 m/s); a run
+    # beyond that range is flagged and reduced from its records instead. The city road with 100 times its PSD
+    # (10 times its heights) at 80 km/h: Zdot reaches about 9 m/s, with the wheel off the road at times
+    case = S.prepare_case(rs.city_road(road_factor=100.0, length_m=100.0), rs.regenerative(), 80.0)
+    run = S.run_all([case])[0]
+    assert np.abs(run.df.vs_mps - run.df.vu_mps).max() > RP.ZD_LIMIT, "the case must leave the switch grid"
+    out = [None]
+    assert streamed._stream_batch([case], [0], 2.0, True, out) == [0], "flagged, handed back to be run recorded"
+    assert out == [None], "and given no streamed metrics"
+    got = streamed.run_metrics([case])[0]
+    want = run.metrics()
+    # the recorded run's own metrics, to the bit: the stream's weighted metrics would differ (its recursive filters)
+    assert list(got.index) == list(want.index)
+    assert all(g == w or (g != g and w != w) for g, w in zip(got.to_numpy(), want.to_numpy())), (got, want)
