@@ -618,8 +618,8 @@ AGREE_REL = 0.10  # a row agrees when the workbook is within 10 % of the thesis 
 #: what each row that differs is known to differ by: a cause a notebook cell tests, or what is not established
 CAUSES = {
     "em_vs_conv_gap": "the feasible controller reproduces the conventional damper exactly (03); neither the as-printed "
-                      "reading nor the coil's inductance gives the thesis's 1-2 % near wheel hop only (03, tested): "
-                      "cause not established",
+                      "reading nor the coil's inductance gives the thesis's 1-2 % near wheel hop only, nor does any "
+                      "of the quantities of Figs. 3.2-3.4 under either policy (03, tested): cause not established",
     "em_vs_conv_gap_all": "the voltage-switched circuit's infeasible band at the body mode, a physical limit of that "
                           "circuit (03, tested)",
     "rc_ohm": "Table 2.4 is not self-consistent: the stated length, area and resistivity give this Rc (erratum E10)",
