@@ -52,6 +52,7 @@ N_AUX = {N_AUX}
 HOLD_NONE = np.int64(L.FORCE_NONE)  # one integer type for every hold, so each function compiles once
 HOLD_SHUNT = np.int64(L.FORCE_SHUNT)
 HOLD_CHARGING = np.int64(L.FORCE_CHARGING)
+WHEEL = tuple(np.int64(j) for j in range({max(nw for _, nw in SHAPES)}))  # a wheel as int64, not a literal: one compile
 '''
 
 
@@ -286,15 +287,15 @@ def located_source(nb: int, nw: int) -> str:
     for j in range(nw):
         a(f"        if e{j} != m{j}:")
         a("            same = False")
-        a(f"            zs{j} = S.switch_velocity(rate_{S_}(x, {j}, geo), rate_{S_}(y, {j}, geo), P[{j}])")
+        a(f"            zs{j} = S.switch_velocity(rate_{S_}(x, WHEEL[{j}], geo), rate_{S_}(y, WHEEL[{j}], geo), P[{j}])")
     a("        if same:  # no net switch: a kink only (tyre, law branch, Re clamp)")
     a(f"            return kinked_{S_}(x, UU, s, sc, dt, {none}, P, geo, inv_m)")
     a("        best, first = sc, -1")
     for j in range(nw):
         a(f"        if e{j} != m{j}:")
-        a(f"            za = rate_{S_}(x, {j}, geo)")
-        a(f"            zb = rate_{S_}(y, {j}, geo)")
-        a(f"            b = crossing_{S_}(x, UU, s, sc, dt, H, {j}, za - zs{j}, zb - zs{j}, zs{j}, P, geo, inv_m)")
+        a(f"            za = rate_{S_}(x, WHEEL[{j}], geo)")
+        a(f"            zb = rate_{S_}(y, WHEEL[{j}], geo)")
+        a(f"            b = crossing_{S_}(x, UU, s, sc, dt, H, WHEEL[{j}], za - zs{j}, zb - zs{j}, zs{j}, P, geo, inv_m)")
         a("            if first < 0 or b < best:")
         a(f"                best, first = b, {j}")
     a(f"        y = kinked_{S_}(x, UU, s, best, dt, H, P, geo, inv_m)")
