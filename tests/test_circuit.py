@@ -44,8 +44,30 @@ def test_controller_meets_feasible_targets(name, policy, velocities):
     assert np.array_equal(target, law_force)
     possible, reach = _reachable(p, velocities, target)
     feasible = ~possible | reach if policy == "voltage_switched" else np.ones_like(reach)
-    # relative 1e-12: the force is k * i with i from Re; only round-off separates it from F*
+    # relative 1e-12: the force is F* where Re is not clamped, else k * i with i from Re (round-off only)
     assert np.allclose(force[feasible], target[feasible], rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", LAWS)
+@pytest.mark.parametrize("policy", ["feasible", "voltage_switched"])
+@pytest.mark.parametrize("circuit", ["bridge", "converter", "weak coil"])
+def test_the_force_is_the_target_exactly_where_re_is_not_clamped(name, policy, circuit, velocities):
+    # damper_force returns F* itself wherever the controller's Re is positive: that is an identity of the
+    # circuit, not a shortcut, because the current that Re sets gives k i = F* there (to round-off)
+    kw = {"converter": {"circuit": rs.converter_circuit()},
+          "weak coil": {"generator": rs.thesis_generator(flux_density_t=0.4)}}.get(circuit, {})
+    p = pack_params(damper=rs.regenerative(name, policy), **kw)
+    force, target, cur, re, mode = _eval(p, velocities)
+    free = re > 0.0
+    assert free.any() and np.array_equal(force[free], target[free])
+    # 1e-12 relative (1e-9 N near Zdot = 0): two divisions and a product of doubles apart
+    assert np.allclose(p[L.K_MOTOR] * cur[free], target[free], rtol=1e-12, atol=1e-9)
+    # where Re is clamped at 0 the force is what the circuit gives, k i, below the target
+    clamped = ~free
+    assert np.array_equal(force[clamped], p[L.K_MOTOR] * cur[clamped])
+    # Re clamps at 0 above the coil's k^2/Rc (the weak coil) and in the bridge's infeasible band (voltage-switched)
+    if circuit == "weak coil" or (circuit == "bridge" and policy == "voltage_switched"):
+        assert clamped.any() and np.all(np.abs(force[clamped]) < np.abs(target[clamped]) + 1e-9)
 
 
 @pytest.mark.parametrize("name", LAWS)
