@@ -63,6 +63,17 @@ def _sign(x):
     return 0.0
 
 
+def fixed_setting(zd, p, held=0):
+    """:func:`controller_setting` of the fixed-Re damper: Re constant, charging where ``|E_in| > E_ch``."""
+    if held == L.FORCE_NONE:
+        charging = p[L.CHARGING] > 0.5 and abs(p[L.K_MOTOR] * zd) > p[L.E_SWITCH]
+    else:
+        charging = held == L.FORCE_CHARGING
+    if charging:
+        return L.MODE_CHARGING, p[L.RE_FIXED], math.nan
+    return L.MODE_SHUNT, p[L.RE_FIXED], math.nan
+
+
 def controller_setting(zd, p, held=0):
     """Switch mode and Re chosen by the circuit at relative velocity zd.
 
@@ -85,12 +96,9 @@ def controller_setting(zd, p, held=0):
     rb = p[L.R_B]
     ech = p[L.E_B] + p[L.E_D]
     ein_abs = abs(k * zd)
-    above = p[L.CHARGING] > 0.5 and ein_abs > p[L.E_SWITCH]  # E_ch for the bridge, V_min for the converter
     if p[L.KIND] == L.KIND_FIXED_RE:
-        charging = above if held == L.FORCE_NONE else held == L.FORCE_CHARGING
-        if charging:
-            return L.MODE_CHARGING, p[L.RE_FIXED], math.nan
-        return L.MODE_SHUNT, p[L.RE_FIXED], math.nan
+        return fixed_setting(zd, p, held)
+    above = p[L.CHARGING] > 0.5 and ein_abs > p[L.E_SWITCH]  # E_ch for the bridge, V_min for the converter
     target = target_force(zd, p)
     f_abs = abs(target)
     drive = k * (ein_abs - ech)  # k (|E_in| - E_ch), N ohm
@@ -184,7 +192,13 @@ def damper_force(zd, i_state, p, held=0):
     if p[L.KIND] == L.KIND_LAW:
         f = target_force(zd, p)
         return f, f, 0.0, 0.0, L.MODE_PASSIVE, 0.0
-    mode, re, target = controller_setting(zd, p, held)
+    if p[L.KIND] == L.KIND_FIXED_RE:
+        # its own small function, not controller_setting's first branch: the compiler inlines this one, while
+        # the call of the whole controller (not inlined) cost the fixed-Re library grid about a quarter of its
+        # step (alternating runs: 164-198 against 239-349 ns a step; the same results to the bit)
+        mode, re, target = fixed_setting(zd, p, held)
+    else:
+        mode, re, target = controller_setting(zd, p, held)
     if p[L.L_E] > 0.0:
         i = i_state
         di = current_rate(zd, i, mode, re, p)
