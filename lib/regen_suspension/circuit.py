@@ -91,13 +91,13 @@ def controller_setting(zd, p, held=0):
     whatever zd is, and Re follows that mode's formula: the smooth continuation of the mode past its
     switch, with which the integrator reaches a located switch (the physics never sets it).
     """
+    if p[L.KIND] == L.KIND_FIXED_RE:
+        return fixed_setting(zd, p, held)
     k = p[L.K_MOTOR]
     rc = p[L.RC]
     rb = p[L.R_B]
     ech = p[L.E_B] + p[L.E_D]
     ein_abs = abs(k * zd)
-    if p[L.KIND] == L.KIND_FIXED_RE:
-        return fixed_setting(zd, p, held)
     above = p[L.CHARGING] > 0.5 and ein_abs > p[L.E_SWITCH]  # E_ch for the bridge, V_min for the converter
     target = target_force(zd, p)
     f_abs = abs(target)

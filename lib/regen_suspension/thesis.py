@@ -628,11 +628,11 @@ CAUSES = {
     "rms_acc_city_80": "a calibration target: the two-slope family's converged optimum misses it (02)",
     "pog_offroad_40": "a calibration target: the two-slope family's converged optimum misses it (02)",
     "pog_city_70": "a calibration target: the two-slope family's converged optimum misses it (02)",
+    "sym_rms_acc_crossover_offroad_kmh": (
+        "set by the road's PSD shape, which the calibration leaves free: the two-slope road gives none up to 120 km/h "
+        "(the symmetric damper 5-8 % lower throughout), the bumpy road none, the band-level road a window from "
+        "31.5 km/h (03, tested)"),
 }
-CAUSES["sym_rms_acc_crossover_offroad_kmh"] = (
-    "set by the road's PSD shape, which the calibration leaves free: the two-slope road gives none up to 120 km/h "
-    "(the symmetric damper 5-8 % lower throughout), the bumpy road none, the band-level road a window from 31.5 km/h "
-    "(03, tested)")
 for _k in ("lit_damper_power_high_w", "lit_car_power_poor_road_w", "lit_common_damper_power_w"):
     CAUSES[_k] = ("the thesis's roads are rougher than the literature's: this car on the same road scaled down in PSD "
                   "(ISO 8608 class B-C) gives the literature's value (05, tested); which roads and cars the literature "
