@@ -285,3 +285,24 @@ def test_a_road_is_the_same_to_the_bit_whichever_simd_code_numpy_chose():
     avx2 = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                           env=env | {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}).stdout
     assert len(here.split()) == 6 and here == avx2
+
+
+@pytest.mark.parametrize("stand_in", ["two_slope", "band_level", "bumpy"])
+def test_the_seeds_of_a_road_share_its_amplitudes_and_only_the_phases_differ(stand_in):
+    # the amplitudes are kept per PSD (roads._amplitudes), not per road: each seed's coefficients must still be
+    # its own amplitudes (computed afresh here) times its own phases, to the bit, and another PSD has others
+    from regen_suspension import roads
+
+    a, b = rs.city_road(seed=2008, stand_in=stand_in), rs.city_road(seed=7, stand_in=stand_in).with_(shift_m=2.5)
+    for road in (a, b):
+        amp = road._amplitudes()  # the bins' integrals computed now, not taken from the cache
+        phase = np.random.default_rng(road.seed).uniform(0.0, 2 * math.pi, size=amp.size)
+        assert np.array_equal(road._unshifted_coefficients(), amp * np.exp(1j * phase))
+    assert not np.array_equal(a._coefficients, b._coefficients)
+    assert roads._amplitudes(a.with_(seed=0, label="", shift_m=0.0, stand_in=False)) is \
+        roads._amplitudes(b.with_(seed=0, label="", shift_m=0.0, stand_in=False)), "one PSD, one set of amplitudes"
+    rough = a.scaled(2.0)  # twice the PSD: amplitudes of its own, sqrt(2) times these (a few ulp: sqrt of the products)
+    amp, amp2 = a._amplitudes(), rough._amplitudes()
+    assert np.array_equal(amp > 0.0, amp2 > 0.0) and (amp > 0.0).sum() > 1000  # the band: the same bins
+    assert np.allclose(amp2[amp > 0.0] / amp[amp > 0.0], math.sqrt(2.0), rtol=1e-14, atol=0.0)
+    assert np.array_equal(np.abs(rough._coefficients) > 0.0, amp > 0.0)

@@ -310,15 +310,21 @@ class RandomRoad(Road):
         return self.band_integral(lo_cpm, hi_cpm)
 
     def _unshifted_coefficients(self):
+        amp = _amplitudes(self.with_(seed=0, label="", shift_m=0.0, stand_in=False))
+        rng = np.random.default_rng(self.seed)
+        phase = rng.uniform(0.0, 2 * math.pi, size=amp.size)
+        return amp * np.exp(1j * phase)
+
+    def _amplitudes(self):
+        """|c_k|: the square root of twice the PSD in each component's bin (the same for every seed and shift)."""
         dn = 1.0 / self.length_m
         k_max = int(math.floor(self.n_max_cpm * self.length_m + 0.5))
         k = np.arange(k_max + 1)
         n = k * dn
         power = np.where(k > 0, self._series_band_integral(n - 0.5 * dn, n + 0.5 * dn), 0.0)
         amp = np.sqrt(2.0 * power)
-        rng = np.random.default_rng(self.seed)
-        phase = rng.uniform(0.0, 2 * math.pi, size=k.size)
-        return amp * np.exp(1j * phase)
+        amp.flags.writeable = False
+        return amp
 
     def profile(self, n_points: int):
         """Elevation h (m, up) and slope dh/dx at x = j L / n_points, j < n_points.
@@ -412,6 +418,13 @@ class RandomRoad(Road):
     def with_(self, **changes) -> "RandomRoad":
         """Copy with changed fields (e.g. ``road.with_(road_factor=2)``)."""
         return replace(self, **changes)
+
+
+@functools.lru_cache(maxsize=64)
+def _amplitudes(psd_road: RandomRoad):
+    # shared by the seeds of an ensemble: the bins' PSD integrals are the C library's powers element by element
+    # (:func:`power`), about 0.1 s a road that every new seed paid again (5.3 million calls in a cold chapter 4)
+    return psd_road._amplitudes()
 
 
 @functools.lru_cache(maxsize=4)
