@@ -39,7 +39,8 @@ import regen_suspension as rs  # noqa: E402
 
 #: test files that run notebooks or a browser: all of their tests are in the slow tier
 SLOW_FILES = {"test_notebook_outputs.py", "test_browser.py"}
-#: test files that read the chapter notebooks' nbval run: the same worker as the notebooks
+#: test files that read the chapter notebooks' nbval run: those of their tests that take the ``made`` fixture run in
+#: the same worker as the notebooks, after them
 CHAPTER_FILES = {"test_notebook_outputs.py"}
 #: where the chapter notebooks' nbval run is kept as ``make run`` would write it
 CHAPTER_RUNS = Path(os.environ["REGEN_RUNS_DIR"]) / "chapters"
@@ -56,13 +57,13 @@ def pytest_collection_modifyitems(config, items):
     """The slow tier (``pytest -m slow``; ``make test-fast`` leaves it out): nbval's notebook cells and SLOW_FILES.
 
     Under ``pytest -n 2 --dist loadgroup`` (``make test``) the notebooks' cells and the tests that read
-    their run (:data:`CHAPTER_FILES`) are one group, run in order by one worker; the other tests share
-    the other worker.
+    their run (:data:`CHAPTER_FILES`, the tests taking ``made``) are one group, run in order by one worker;
+    the other tests share both workers.
     """
     for item in items:
         if item.path.suffix == ".ipynb" or item.path.name in SLOW_FILES:
             item.add_marker(pytest.mark.slow)
-        if item.path.suffix == ".ipynb" or item.path.name in CHAPTER_FILES:
+        if item.path.suffix == ".ipynb" or (item.path.name in CHAPTER_FILES and "made" in item.fixturenames):
             item.add_marker(pytest.mark.xdist_group("chapters"))
         if _is_cell(item):
             _CELLS.setdefault(item.parent, []).append(item)

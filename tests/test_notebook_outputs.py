@@ -215,7 +215,9 @@ def _headline_runs(args):
     return name, out
 
 
-def test_every_parameter_does_what_it_must_in_its_notebook(made, tmp_path):
+def _plan(made, tmp_path):
+    """``(runs, late)``: each notebook's headline variants (:func:`_headline_runs`' arguments) and the late
+    parameters' :func:`batch.first_effect` arguments (their baselines in ``made``, None: not needed)."""
     runs, late = {}, {}
     for name in batch.CHAPTERS:
         params = set(batch.notebook_parameters(batch.NOTEBOOK_DIR / f"{name}.ipynb"))
@@ -224,18 +226,23 @@ def test_every_parameter_does_what_it_must_in_its_notebook(made, tmp_path):
         variants = {"defaults": {}, "defaults again": {}}
         for p in sorted(todo):
             if (p, name) in LATE:
-                late[(name, p)] = (batch.NOTEBOOK_DIR / f"{name}.ipynb", p, LATE[(p, name)], made / f"{name}.ipynb",
-                                   tmp_path / "late" / name / p, made)
+                late[(name, p)] = (batch.NOTEBOOK_DIR / f"{name}.ipynb", p, LATE[(p, name)],
+                                   made and made / f"{name}.ipynb", tmp_path / "late" / name / p, made)
                 continue
             value, why, check = _effect_of(name, p)
             assert check is not None, f"{name}: parameter {p} has no stated effect"
             variants[p] = {p: value}
         runs[name] = (name, variants, tmp_path / name)
+    return runs, late
+
+
+def test_every_parameter_does_what_it_must_in_its_notebook(tmp_path):
+    # the headline runs start from the notebooks' sources, not from nbval's run (no ``made``): this test is not in
+    # the chapters' group, so make test's other worker takes it while the first runs the notebooks
+    runs, _late = _plan(None, tmp_path)
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:  # one kernel per core
-        late_done = {k: pool.submit(_effect, v) for k, v in late.items()}
         heads = dict(pool.map(_headline_runs, runs.values(), chunksize=1))
-        late_done = {k: f.result() for k, f in late_done.items()}
     failures = []
     for name, h in heads.items():
         assert all(Path(v["_out"]).name == label for label, v in h.items()), "out_dir: the notebook writes where it is told"
@@ -246,6 +253,17 @@ def test_every_parameter_does_what_it_must_in_its_notebook(made, tmp_path):
             value, why, check = _effect_of(name, p)
             if not check(d, v):
                 failures.append(f"{name}: {p} = {value!r} should do this: {why}; defaults {d}, with it {v}")
+    assert not failures, "\n".join(failures)
+
+
+def test_every_late_parameter_first_changes_a_cell_that_uses_it(made, tmp_path):
+    _runs, late = _plan(made, tmp_path)
+    assert {p for _n, p in late} == {p for p, _n in LATE}
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:  # one kernel per core
+        late_done = {k: pool.submit(_effect, v) for k, v in late.items()}
+        late_done = {k: f.result() for k, f in late_done.items()}
+    failures = []
     for (name, p), msg in late_done.items():
         nb = nbformat.read(str(batch.NOTEBOOK_DIR / f"{name}.ipynb"), as_version=4)
         cell = int(re.match(r"cell (\d+) ", msg or "cell -1 ").group(1)) if msg else None

@@ -183,24 +183,27 @@ def test_a_cell_error_is_not_retried(tmp_path):
 @pytest.mark.slow  # starts notebook kernels
 def test_the_chapter_4_spec_reproduces_the_notebooks_efficiency_curves(tmp_path):
     spec = sweep.load_spec(NOTEBOOK_DIR / "sweeps" / "ch4_efficiency.yaml")
-    assert len(spec.cases) == 8 * 2 * 2  # speeds x road factors x laws, every one checked against the notebook
-    # the notebook's own road (factor 1.0, its Figs. 4.5 and 4.10) at every speed and both laws; the
-    # factor 1.5 cases run the same cells with another number (16 more kernels, about 40 s here)
-    spec.cases = [c for c in spec.cases if c["road_factor"] == 1.0]
+    assert len(spec.cases) == 8 * 2 * 2  # speeds x road factors x laws
+    every = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]
+    assert sorted({c["speed_kmh"] for c in spec.cases}) == every
+    # the notebook's own road (factor 1.0, its Figs. 4.5 and 4.10), both laws, at both ends of the speed range and
+    # the thesis's two peak speeds (30 and 40 km/h): 8 kernels. Every other case runs the same cells with other
+    # numbers (the other 4 speeds, the factor 1.5); running all 32 took about 150 s of make test's 8 minutes.
+    spec.cases = [c for c in spec.cases if c["road_factor"] == 1.0 and c["speed_kmh"] in (10.0, 30.0, 40.0, 80.0)]
     spec.output = tmp_path / "ch4"
     res = sweep.run_sweep(spec, workers=2, progress=False, log=lambda *a: None)
     assert (res["status"] == "ok").all(), res.loc[res["status"] != "ok", "error"].tolist()
     speeds = sorted(res["speed_kmh"].unique())
-    assert speeds == [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0] and len(res) == 16
-    # 04_energy_regeneration's speed sweep (its cell 'sp = ...') at its default seed
+    assert speeds == [10.0, 30.0, 40.0, 80.0] and len(res) == 8
+    # 04_energy_regeneration's speed sweep (its cell 'sp = ...', every speed: the notebook's run kept it) at its seed
     city = rs.city_road(seed=2008)
     off = rs.offroad_road(seed=2008)
-    sp = rs.speed_sweep(speeds, [city, off], ["continuous_asymmetric", "continuous_symmetric"])
+    sp = rs.speed_sweep(every, [city, off], ["continuous_asymmetric", "continuous_symmetric"])
     for law in ("continuous_asymmetric", "continuous_symmetric"):
         sub = res[res["damper"] == law].set_index("speed_kmh").sort_index()
         for tag, road in (("city", city), ("offroad", off)):
-            nb = rs.sweeps.curve(sp, road.name, law)["efficiency_rms"]
+            nb = rs.sweeps.curve(sp, road.name, law)["efficiency_rms"].loc[speeds]
             got = sub[f"{tag}_efficiency_rms"]
             # the same cases through the same code; the JSON round trip keeps a float's 17 digits:
-            # every speed's efficiency, and so the peak and its speed, are the notebook's exactly
+            # every speed's efficiency is the notebook's exactly
             assert got.tolist() == nb.tolist(), (law, tag)
