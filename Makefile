@@ -32,7 +32,8 @@ sweep: $(STAMP)
 strip: $(STAMP)
 	$(BIN)/python -m regen_suspension.workflow.batch --strip
 
-# both cores: the chapter notebooks (and the tests that read their run) in one worker, the rest in the other
+# both cores: the chapter notebooks (and the tests that read their run) in one worker, in order; every other test on
+# whichever worker is free
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --dist loadgroup
 
