@@ -62,6 +62,21 @@ def _copy(root: Path) -> Path:
     return root
 
 
+def test_numba_settings_that_change_the_machine_code_give_another_key():
+    # the key a process under each setting computes (numba reads NUMBA_* once, at its import: a process each)
+    code = "from regen_suspension import jit_cache; print(jit_cache.CODE_KEY)"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    keys = {}
+    for setting in ("", "NUMBA_OPT=0", "NUMBA_ENABLE_PROFILING=1"):
+        extra = dict([setting.split("=")]) if setting else {}
+        out = subprocess.run([sys.executable, "-c", code], env=env | extra, capture_output=True, text=True, check=True)
+        keys[setting] = out.stdout.split()[-1]
+    assert len(set(keys.values())) == 3, keys
+    # and one process's key is the next one's under the same settings (this process's environment)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == jit_cache.CODE_KEY
+
+
 def test_the_locator_claims_the_package_and_nothing_else():
     from regen_suspension import integrator, unrolled
 

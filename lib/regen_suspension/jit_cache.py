@@ -8,9 +8,10 @@ every compiled function of the package is cached in one folder per *code key*:
     ``<root>/<CODE_KEY>/``, with ``<root>`` = ``REGEN_COMPILED_DIR``, else ``NUMBA_CACHE_DIR``,
     else ``<repository>/runs/.cache/compiled``.
 
-:data:`CODE_KEY` hashes every ``.py`` file of the package and the Python, numba and numpy
-versions. Any edit anywhere in the package gives a new key, hence an empty folder and a fresh
-compile: compiled code is never older than its source. The key is taken once, when the package is
+:data:`CODE_KEY` hashes every ``.py`` file of the package, the Python, numba and numpy versions
+and the numba settings that change the machine code (:data:`CODEGEN_SETTINGS`). Any edit anywhere in
+the package gives a new key, hence an empty folder and a fresh compile: compiled code is never older
+than its source, nor compiled under other settings. The key is taken once, when the package is
 imported, because it names the code this process runs (a running kernel keeps the functions it
 imported; restart it after an edit). The same key is part of
 :func:`regen_suspension.paths.source_key`, which keys the cached results.
@@ -48,11 +49,22 @@ KEEP = 6  #: key folders kept under the root (an older checkout's kernels are re
 ROOT_ENV = "REGEN_COMPILED_DIR"
 
 
+#: numba's settings (``numba.config``, from the environment's ``NUMBA_*`` variables) that change the machine code the
+#: same source compiles to. numba's own cache index keys only the signature and the CPU: code compiled once under
+#: ``NUMBA_ENABLE_PROFILING=1`` was served from the shared folder to every later process without it, and integrated
+#: the library grid 1.6-1.7 times slower (3 alternating runs); ``NUMBA_OPT=0`` would serve unoptimised code alike.
+CODEGEN_SETTINGS = ("OPT", "ENABLE_PROFILING", "DEBUGINFO_DEFAULT", "BOUNDSCHECK", "CPU_NAME", "CPU_FEATURES",
+                    "ENABLE_AVX", "LOOP_VECTORIZE", "SLP_VECTORIZE", "EXTEND_VARIABLE_LIFETIMES")
+
+
 def code_key(package_dir: Path = PACKAGE_DIR) -> str:
-    """Hash of every ``.py`` file under ``package_dir`` and of the Python, numba and numpy versions."""
+    """Hash of every ``.py`` file under ``package_dir``, of the Python, numba and numpy versions and of numba's
+    :data:`CODEGEN_SETTINGS`."""
     h = hashlib.sha256()
     for version in (sys.version, numba.__version__, numpy.__version__):
         h.update(version.encode() + b"\0")
+    for name in CODEGEN_SETTINGS:
+        h.update(f"{name}={getattr(numba.config, name, None)!r}".encode() + b"\0")
     for f in sorted(p for p in package_dir.rglob("*.py") if "__pycache__" not in p.parts):
         h.update(str(f.relative_to(package_dir)).encode() + b"\0")
         h.update(f.read_bytes())
