@@ -444,7 +444,7 @@ def loop_of(case_shape: tuple, generic: bool = False):
 
 def ensure_loop(run, args: tuple) -> None:
     """Compile or load ``run`` for a case's :func:`loop_args` under the keyed folder's lock, taking no step."""
-    p, geo, inv_m, nb, dt, _, _, _, sine, shifts, y, _, stride, out, width, _ = args
+    p, geo, inv_m, nb, dt, _, _, _, sine, shifts, y, _, stride, _, width, _ = args
     x0 = np.zeros(p.shape[0])
     jit_cache.ensure_compiled(run, p, geo, inv_m, nb, dt, 0, x0, x0, sine, shifts, y.copy(), 1, stride,
                               np.empty(int(width)), width, y.copy())
