@@ -289,7 +289,7 @@ def test_a_road_is_the_same_to_the_bit_whichever_simd_code_numpy_chose():
 
 @pytest.mark.parametrize("stand_in", ["two_slope", "band_level", "bumpy"])
 def test_the_seeds_of_a_road_share_its_amplitudes_and_only_the_phases_differ(stand_in):
-    # the amplitudes are kept per PSD (roads._amplitudes), not per road: each seed's coefficients must still be
+    # the amplitudes are kept per PSD (roads._shared_amplitudes), not per road: each seed's coefficients must be
     # its own amplitudes (computed afresh here) times its own phases, to the bit, and another PSD has others
     from regen_suspension import roads
 
@@ -299,8 +299,7 @@ def test_the_seeds_of_a_road_share_its_amplitudes_and_only_the_phases_differ(sta
         phase = np.random.default_rng(road.seed).uniform(0.0, 2 * math.pi, size=amp.size)
         assert np.array_equal(road._unshifted_coefficients(), amp * np.exp(1j * phase))
     assert not np.array_equal(a._coefficients, b._coefficients)
-    assert roads._amplitudes(a.with_(seed=0, label="", shift_m=0.0, stand_in=False)) is \
-        roads._amplitudes(b.with_(seed=0, label="", shift_m=0.0, stand_in=False)), "one PSD, one set of amplitudes"
+    assert roads._shared_amplitudes(a._seedless()) is roads._shared_amplitudes(b._seedless()), "one PSD, one set"
     rough = a.scaled(2.0)  # twice the PSD: amplitudes of its own, sqrt(2) times these (a few ulp: sqrt of the products)
     amp, amp2 = a._amplitudes(), rough._amplitudes()
     assert np.array_equal(amp > 0.0, amp2 > 0.0) and (amp > 0.0).sum() > 1000  # the band: the same bins

@@ -309,8 +309,12 @@ class RandomRoad(Road):
         """The PSD the Fourier series carries, integrated: all of it here (a bumpy road keeps part for its bumps)."""
         return self.band_integral(lo_cpm, hi_cpm)
 
+    def _seedless(self) -> "RandomRoad":
+        """This road's PSD alone: seed, shift, label and stand-in mark cleared (a cache key shared by an ensemble)."""
+        return self.with_(seed=0, label="", shift_m=0.0, stand_in=False)
+
     def _unshifted_coefficients(self):
-        amp = _amplitudes(self.with_(seed=0, label="", shift_m=0.0, stand_in=False))
+        amp = _shared_amplitudes(self._seedless())
         rng = np.random.default_rng(self.seed)
         phase = rng.uniform(0.0, 2 * math.pi, size=amp.size)
         return amp * np.exp(1j * phase)
@@ -421,7 +425,7 @@ class RandomRoad(Road):
 
 
 @functools.lru_cache(maxsize=64)
-def _amplitudes(psd_road: RandomRoad):
+def _shared_amplitudes(psd_road: RandomRoad):
     # shared by the seeds of an ensemble: the bins' PSD integrals are the C library's powers element by element
     # (:func:`power`), about 0.1 s a road that every new seed paid again (5.3 million calls in a cold chapter 4)
     return psd_road._amplitudes()
@@ -589,8 +593,8 @@ class BumpyRoad(RandomRoad):
 
         The same for every seed and shift: shared by the roads of an ensemble (:func:`_bump_grid`).
         """
-        return _bump_grid(RandomRoad(**{f.name: getattr(self, f.name) for f in fields(RandomRoad)}).with_(
-            seed=0, label="", shift_m=0.0, stand_in=False), self.bumps_per_km, self.bump_share, tuple(self.bump_length_m))
+        return _bump_grid(RandomRoad(**{f.name: getattr(self, f.name) for f in fields(RandomRoad)})._seedless(),
+                          self.bumps_per_km, self.bump_share, tuple(self.bump_length_m))
 
     @property
     def bump_height_m(self) -> float:
