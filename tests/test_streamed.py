@@ -170,3 +170,46 @@ def test_a_case_whose_zdot_leaves_the_switch_grid_is_run_recorded():
     # the recorded run's own metrics, to the bit: the stream's weighted metrics would differ (its recursive filters)
     assert list(got.index) == list(want.index)
     assert all(g == w or (g != g and w != w) for g, w in zip(got.to_numpy(), want.to_numpy())), (got, want)
+
+
+def test_a_quarter_car_recorded_into_its_window_has_the_copied_rounds_metrics(monkeypatch):
+    """The loop writing straight into the window (RECORD_INTO_WINDOW) changes nothing, to the bit.
+
+    The cases: the fixed-Re damper (located switches), the regenerative damper with a record stride of 2
+    whose metrics' window starts inside a round (that round is copied, the later ones written in place), and a
+    run shorter than one round."""
+    road = rs.city_road(length_m=200.0)
+    kws = [dict(road=road, damper=rs.fixed_re(40.0), speed_kmh=40),
+           dict(road=road, damper=rs.regenerative(), speed_kmh=60, dt_s=5e-4, record_dt_s=1e-3, record_from_s=1.0),
+           dict(road=road, damper=rs.regenerative(), speed_kmh=50, duration_s=2.5)]
+    cases = [_prepare(kw) for kw in kws]
+    assert cases[1].n_steps > 2 * streamed.CHUNK_STEPS > cases[2].n_steps
+    got = streamed.run_metrics(cases)
+    monkeypatch.setattr(streamed, "RECORD_INTO_WINDOW", False)
+    want = streamed.run_metrics(cases)
+    for g, w in zip(got, want):
+        assert list(g.index) == list(w.index)
+        assert all(a == b or (a != a and b != b) for a, b in zip(g.to_numpy(), w.to_numpy())), (g, w)
+
+
+def test_cases_on_the_same_inputs_share_them_and_batch_together(monkeypatch):
+    """pack_cases keeps one copy of the inputs that cases on the same road, speed and step share; a batch counts
+    them once, and a case's results do not depend on whom it shared with."""
+    road = rs.city_road(length_m=200.0)
+    cases = [_prepare(dict(road=road, damper=d, speed_kmh=v)) for v in (40, 60) for d in
+             (rs.fixed_re(40.0), rs.fixed_re(200.0), rs.regenerative())]
+    packed = S.pack_cases(cases)
+    span, xo_all = packed[7], packed[8]
+    one = 2 * cases[0].n_steps + 1
+    assert xo_all.size == one + 2 * cases[3].n_steps + 1  # two sets of inputs, not six
+    assert (span[:3] == span[0]).all() and (span[3:] == span[3]).all() and span[0, 1] == span[3, 0]
+    np.testing.assert_array_equal(xo_all[span[4, 0]:span[4, 1]], cases[4].inputs()[0])
+    for c, alone in zip(S.run_all(cases), [S.run_all([c])[0] for c in cases]):
+        np.testing.assert_array_equal(c.quarter_records, alone.quarter_records)
+    sizes = []
+    monkeypatch.setattr(streamed, "INPUT_MB", 16.0 * one / 1e6 * 1.5)  # room for one set of inputs, not two
+    real = streamed._stream_batch
+    monkeypatch.setattr(streamed, "_stream_batch", lambda cs, idx, *a: sizes.append(len(idx)) or real(cs, idx, *a))
+    got = streamed.run_metrics(cases)
+    assert sizes == [3, 3]  # the three cases at one speed share a batch's one set of inputs
+    assert all(not isinstance(g, Exception) for g in got)

@@ -487,7 +487,7 @@ def compile_feed(rows, c, zero_in_shunt, p) -> None:
 # ------------------------------------------------------------ a run reduced while it integrates
 
 #: filter sections per weighting (ISO 2631-1 Wk has four biquads, Wd three and an identity)
-N_SECTIONS = 4
+N_SECTIONS = 4  # absorb runs the wheels' Wk filter as exactly this many sections, unrolled
 # a streamed case's output: per wheel the result vector, then these two; then the body's block
 W_WK2 = N_RESULTS  # sum over the window of the corner's Wk-weighted acceleration squared
 W_BEYOND = N_RESULTS + 1  # 1 where the corner's Zdot left the switch grid's range
@@ -539,8 +539,15 @@ def feed_window(i, final, wbuf, wst, ints, c, zero_in_shunt, p, zs, on) -> None:
     ints[i] = keep, keep, g0 + n - keep
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _section(x, b0, b1, b2, a1, a2, z0, z1):
+    """One biquad of :func:`_filter` on scalars: ``(y, z0, z1)`` after sample x (its operations, in its order)."""
+    y = b0 * x + z0
+    return y, b1 * x - a1 * y + z1, b2 * x - a2 * y
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, zf, body):
+def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, zf, body, in_window):
     """Records ``rows`` of case c (a model's, :func:`~regen_suspension.integrator.channel_names`) into its streams.
 
     ``rec0``: the record number of ``rows[0]``; records before ``skip`` (the settling time) only run
@@ -548,34 +555,56 @@ def absorb(rows, rec0, skip, c, wa, wb, nb, geos, seat, filt, wbuf, wst, ints, z
     point above it, as :meth:`~regen_suspension.vehicles.VehicleRun.corner` builds it) in its window;
     ``seat``: ``[seat row over the body coordinates (3), seat height]``; ``filt``: ``[Wk, Wd]`` sections;
     the streams as :func:`streams` lays them out.
+
+    ``in_window``: ``rows`` are already wheel ``wa``'s window rows (a quarter car's record row is its
+    corner row, so its loop can record straight into the window, every row inside the metrics'
+    window): only the filter runs, and the window takes them.
+
+    A wheel's rows go through in one loop with its Wk filter's state and its sum in locals, stored
+    back after the last row (kept in ``zf`` from row to row, each sample waited on the last one's
+    store: 22 ns a row, measured). Each filter and sum sees its samples in their order, so the result
+    is the same to the bit.
     """
     nw = wb - wa
     f0 = wa + 3 * c
-    for r in range(rows.shape[0]):
-        row = rows[r]
-        inside = rec0 + r >= skip
-        if nb > 1:  # a half or full car's body and seat (the quarter car's body is its one corner)
-            _absorb_body(row, inside, nb, nw, seat, filt, zf, f0, body[c])
-        for j in range(nw):
-            i = wa + j
+    m = rows.shape[0]
+    if nb > 1:  # a half or full car's body and seat (the quarter car's body is its one corner)
+        for r in range(m):
+            _absorb_body(rows[r], rec0 + r >= skip, nb, nw, seat, filt, zf, f0, body[c])
+    k = filt[0]
+    for j in range(nw):
+        i = wa + j
+        z = zf[f0 + j]
+        z00, z01, z10, z11, z20, z21, z30, z31 = z[0, 0], z[0, 1], z[1, 0], z[1, 1], z[2, 0], z[2, 1], z[3, 0], z[3, 1]
+        wk2 = wst[i, T_WK2]
+        n = ints[i, 0]
+        c0 = 3 * nb + 11 * j
+        for r in range(m):
+            row = rows[r]
             zb = 0.0
             vb = 0.0
             ab = 0.0
-            for k in range(nb):
-                zb += geos[i, k] * row[3 * k]
-                vb += geos[i, k] * row[3 * k + 1]
-                ab += geos[i, k] * row[3 * k + 2]
-            y = _filter(ab, filt[0], zf[f0 + j])
-            if not inside:
+            for q in range(nb):
+                zb += geos[i, q] * row[3 * q]
+                vb += geos[i, q] * row[3 * q + 1]
+                ab += geos[i, q] * row[3 * q + 2]
+            y, z00, z01 = _section(ab, k[0, 0], k[0, 1], k[0, 2], k[0, 3], k[0, 4], z00, z01)
+            y, z10, z11 = _section(y, k[1, 0], k[1, 1], k[1, 2], k[1, 3], k[1, 4], z10, z11)
+            y, z20, z21 = _section(y, k[2, 0], k[2, 1], k[2, 2], k[2, 3], k[2, 4], z20, z21)
+            y, z30, z31 = _section(y, k[3, 0], k[3, 1], k[3, 2], k[3, 3], k[3, 4], z30, z31)
+            if rec0 + r < skip:
                 continue
-            wst[i, T_WK2] += y * y
-            n = ints[i, 0]
+            wk2 += y * y
+            if in_window:
+                continue
             w = wbuf[i, n]
             w[0], w[1], w[2] = zb, vb, ab
-            c0 = 3 * nb + 11 * j
             for q in range(11):
                 w[3 + q] = row[c0 + q]
-            ints[i, 0] = n + 1  # the window holds a round's records (streams): feed_window empties it after each
+            n += 1  # the window holds a round's records (streams): feed_window empties it after each
+        z[0, 0], z[0, 1], z[1, 0], z[1, 1], z[2, 0], z[2, 1], z[3, 0], z[3, 1] = z00, z01, z10, z11, z20, z21, z30, z31
+        wst[i, T_WK2] = wk2
+        ints[i, 0] = n + m if in_window else n
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")

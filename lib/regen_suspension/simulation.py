@@ -395,30 +395,55 @@ def run_batches(cases: list[Case], memory_mb: float = 100.0, generic: bool = Fal
 
 def pack_cases(chunk: list[Case]) -> tuple:
     """The cases' arrays as :func:`loop_args` takes them, in their order: ``(params, geos, inv_ms, nbs,
-    wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off, rec_start, stride, widths)``.
+    wheel_off, dts, n_steps, road_span, xo_all, vo_all, sines, y0_all, y_off, rec_start, stride, widths)``.
 
     Case c's wheels are rows ``wheel_off[c]:wheel_off[c + 1]`` of ``params`` and ``geos``, its road inputs
-    ``xo_all[road_off[c]:road_off[c + 1]]`` (none for a sine, which the kernel generates), its start state
-    ``y0_all[y_off[c]:y_off[c + 1]]``.
+    ``xo_all[road_span[c, 0]:road_span[c, 1]]`` (none for a sine, which the kernel generates), its start state
+    ``y0_all[y_off[c]:y_off[c + 1]]``. Cases on the same roads at the same speed and step (a sweep's dampers)
+    share one copy of their inputs (:func:`input_key`): the library grid's 64 cases hold 2, not 64.
     """
     wheel_p = [c.wheel_params for c in chunk]
     wheel_off = np.zeros(len(chunk) + 1, np.int64)
     wheel_off[1:] = np.cumsum([x.shape[0] for x in wheel_p])
-    road_off = np.zeros(len(chunk) + 1, np.int64)  # each wheel's inputs on the half-step grid; none for a sine
-    road_off[1:] = np.cumsum([0 if isinstance(c.road, SineRoad) else c.wheel_params.shape[0] * (2 * c.n_steps + 1)
-                              for c in chunk])
-    xo_all, vo_all = np.empty(road_off[-1]), np.empty(road_off[-1])
-    for q, c in enumerate(chunk):  # filled in place: one case's inputs at a time beside the batch's
-        if road_off[q + 1] > road_off[q]:
-            xo_all[road_off[q]:road_off[q + 1]], vo_all[road_off[q]:road_off[q + 1]] = c.inputs()
+    road_span = np.zeros((len(chunk), 2), np.int64)  # each wheel's inputs on the half-step grid; none for a sine
+    first: dict = {}
+    size = 0
+    for q, c in enumerate(chunk):
+        if isinstance(c.road, SineRoad):
+            road_span[q] = size, size
+            continue
+        key = input_key(c)
+        if key not in first:
+            first[key] = q
+            road_span[q] = size, size + c.wheel_params.shape[0] * (2 * c.n_steps + 1)
+            size = road_span[q, 1]
+        road_span[q] = road_span[first[key]]
+    xo_all, vo_all = np.empty(size), np.empty(size)
+    for q in first.values():  # filled in place: one set of inputs at a time beside the batch's
+        a, b = road_span[q]
+        xo_all[a:b], vo_all[a:b] = chunk[q].inputs()
     y_off = np.zeros(len(chunk) + 1, np.int64)
     y_off[1:] = np.cumsum([c.y0.size for c in chunk])
     return (np.concatenate(wheel_p), np.concatenate([c.geometry for c in chunk]),
             np.stack([c.inv_mass for c in chunk]), np.array([c.n_body for c in chunk], np.int64), wheel_off,
-            np.array([c.dt_s for c in chunk]), np.array([c.n_steps for c in chunk], np.int64), road_off, xo_all,
+            np.array([c.dt_s for c in chunk]), np.array([c.n_steps for c in chunk], np.int64), road_span, xo_all,
             vo_all, np.stack([c.sine for c in chunk]), np.concatenate([c.y0 for c in chunk]), y_off,
             np.array([c.rec_start for c in chunk], np.int64), np.array([c.stride for c in chunk], np.int64),
             np.array([c.width for c in chunk], np.int64))
+
+
+def input_key(case: Case) -> tuple:
+    """What a road case's inputs (:meth:`Case.inputs`) follow from: its roads, speed, step and steps.
+
+    A road that cannot be hashed (a measured profile holds its arrays) is known by its identity, which is
+    unique among the live cases this key compares.
+    """
+    try:
+        hash(case.roads)
+        roads = case.roads
+    except TypeError:
+        roads = tuple(id(r) for r in case.roads)
+    return roads, case.speed_mps, case.dt_s, case.n_steps
 
 
 def loop_args(packed: tuple, c: int, out: np.ndarray) -> tuple:
@@ -428,10 +453,10 @@ def loop_args(packed: tuple, c: int, out: np.ndarray) -> tuple:
     The loop leaves the state after its last step in the case's slice of ``y0_all``, so the next
     call goes on from it (:mod:`regen_suspension.streamed` integrates a chunk of steps at a time).
     """
-    (params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_off, xo_all, vo_all, sines, y0_all, y_off, rec_start,
+    (params, geos, inv_ms, nbs, wheel_off, dts, n_steps, road_span, xo_all, vo_all, sines, y0_all, y_off, rec_start,
      stride, widths) = packed
     wa, wb = wheel_off[c], wheel_off[c + 1]
-    a, b = road_off[c], road_off[c + 1]
+    a, b = road_span[c]
     y = y0_all[y_off[c]:y_off[c + 1]]
     return (params[wa:wb], np.ascontiguousarray(geos[wa:wb, :3]), inv_ms[c], nbs[c], dts[c], n_steps[c], xo_all[a:b],
             vo_all[a:b], sines[c], np.ascontiguousarray(geos[wa:wb, 3]), y, rec_start[c], stride[c], out, widths[c], y)

@@ -37,12 +37,15 @@ from . import jit_cache, unrolled
 from . import road_pass as RP
 from .metrics import metrics_from_sums, pass_inputs, weighting_sections
 from .roads import SineRoad
-from .simulation import SimulationError, divergence_message, ensure_loop, loop_args, pack_cases, run_all
+from .simulation import SimulationError, divergence_message, ensure_loop, input_key, loop_args, pack_cases, run_all
 
 CHUNK_STEPS = 2048  #: steps integrated between two reductions
 #: road inputs of the cases run at once, MB (a batch's cases share the cores): the recorded path holds 100 MB of
 #: records and their inputs at once, so a stream holds no more
 INPUT_MB = 100.0
+#: a quarter car's loop records straight into its window once the metrics' window has begun (its record row is
+#: its corner row); False copies every round's records into the window, as a half or full car's are built
+RECORD_INTO_WINDOW = True
 
 
 def _context(case, j: int):
@@ -70,24 +73,27 @@ def streamable(case) -> bool:
 def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list:
     """Each case's metrics (as ``run.metrics(settle_s, energy)`` of its recorded run), or the exception it raised.
 
-    The cases run in batches of at most :data:`INPUT_MB` of road inputs, each batch's cases shared
-    among the cores (longest first); a case that cannot be streamed, or whose Zdot left the switch
-    grid, is run recorded.
+    The cases run in batches of at most :data:`INPUT_MB` of road inputs (cases on the same inputs hold
+    one copy of them), each batch's cases shared among the cores (longest first); a case that cannot
+    be streamed, or whose Zdot left the switch grid, is run recorded.
     """
     out: list = [None] * len(cases)
     recorded = []
     todo = []
     for i, c in enumerate(cases):
         (todo if streamable(c) else recorded).append(i)
-    batch, size = [], 0.0
+    batch, size, held = [], 0.0, set()  # a batch's cases on the same inputs share them (pack_cases)
     for i in todo + [None]:
+        key = None if i is None else input_key(cases[i])
         mb = 0.0 if i is None else 16.0 * (2 * cases[i].n_steps + 1) * cases[i].wheel_params.shape[0] / 1e6
-        if batch and (i is None or size + mb > INPUT_MB):
+        if batch and (i is None or (key not in held and size + mb > INPUT_MB)):
             recorded += _stream_batch(cases, batch, settle_s, energy, out)
-            batch, size = [], 0.0
+            batch, size, held = [], 0.0, set()
         if i is not None:
             batch.append(i)
-            size += mb
+            if key not in held:
+                held.add(key)
+                size += mb
     for i in recorded:
         try:
             out[i] = run_all([cases[i]])[0].metrics(settle_s=settle_s, energy=energy)
@@ -163,7 +169,9 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
     round is the shape's loop (``run_<nb>_<nw>``, :func:`~regen_suspension.unrolled.runs`) from the
     state the last round left in ``y0_all``, then :func:`~regen_suspension.road_pass.absorb` (the
     weighting filters and each wheel's window) and :func:`~regen_suspension.road_pass.feed_window`
-    for each wheel (as final in the case's last round), all three without the GIL. The threads never
+    for each wheel (as final in the case's last round), all three without the GIL. A quarter car's
+    loop records straight into its window (:data:`RECORD_INTO_WINDOW`), so absorb only runs its
+    filter there; every other round's records are copied in. The threads never
     wait for each other. Rounds in lockstep over the batch, each a parallel kernel and then the
     reduction, lost much more to a process beside them (the 64-case city grid with one core kept
     busy: 1.39 of the recorded path's time in lockstep, one run each; 1.20 in this form, and 1.10
@@ -172,7 +180,7 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
     same loops, a case a call); the stream adds :func:`~regen_suspension.road_pass.absorb`.
     """
     packed = pack_cases(chunk)
-    (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_off, xo_all, vo_all, sines, y0_all, y_off, rec, strides,
+    (params, geos, inv_ms, nbs, wheel_off, dts, nst, road_span, xo_all, vo_all, sines, y0_all, y_off, rec, strides,
      widths) = packed
     n = len(chunk)
     nws = np.diff(wheel_off)
@@ -189,7 +197,7 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
         ensure_loop(args(q)[0], loop_args(packed, q, np.empty(0)))  # under the keyed folder's lock; no step is taken
         w = int(widths[q])
         jit_cache.ensure_compiled(RP.absorb, np.empty((0, w)), 0, skips[q], 0, wheel_off[q], wheel_off[q], nbs[q], geos,
-                                  seats[q], filts[q], *streams)
+                                  seats[q], filts[q], *streams, False)
     RP.compile_feed(wbuf[0], consts[0], zis[0], params[0])
 
     def one(c):
@@ -197,12 +205,13 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
         wa, wb = int(wheel_off[c]), int(wheel_off[c + 1])
         nw, s, width, r0, n_steps, sine = wb - wa, int(strides[c]), int(widths[c]), int(rec[c]), int(nst[c]), sines[c]
         ns = 2 * n_steps + 1
-        xs, vs = xo_all[road_off[c]:road_off[c + 1]], vo_all[road_off[c]:road_off[c + 1]]
+        xs, vs = xo_all[road_span[c, 0]:road_span[c, 1]], vo_all[road_span[c, 0]:road_span[c, 1]]
         if nw > 1:  # a round's inputs, wheel after wheel (one wheel's are a slice of its run's)
             xo, vo = np.empty(nw * (2 * CHUNK_STEPS + 1)), np.empty(nw * (2 * CHUNK_STEPS + 1))
         out = np.empty(int(cap[c]) * width)
         grids = [(zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
                  for i in range(wa, wb)]
+        own_row = RECORD_INTO_WINDOW and nw == 1 and nb == 1 and geos[wa, 0] == 1.0  # its record row is its window row
         done = 0
         while done < n_steps:
             k = min(CHUNK_STEPS, n_steps - done)
@@ -216,15 +225,20 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
                     xo[j * mk:(j + 1) * mk] = xs[j * ns + 2 * done:j * ns + 2 * done + mk]
                     vo[j * mk:(j + 1) * mk] = vs[j * ns + 2 * done:j * ns + 2 * done + mk]
                 x, v = xo[:nw * mk], vo[:nw * mk]
-            st = run(p, geo, inv_m, nb, dt, k, x, v, sine, shifts, y, rs, s, out, width, y)
+            rec0 = (done + rs - r0) // s  # the round's first record
+            direct = own_row and rec0 >= skips[c]  # recorded straight into the window (absorb)
+            n0 = int(ints[wa, 0])
+            dst = wbuf[wa, n0:].reshape(-1) if direct else out
+            st = run(p, geo, inv_m, nb, dt, k, x, v, sine, shifts, y, rs, s, dst, width, y)
             if st >= 0:
                 return done + st
             final = done + k == n_steps
             m = (k - 1 - rs) // s + 1 if rs < k else 0
             m += final and k >= rs and (k - rs) % s == 0  # the run's last state, recorded
             if m:
-                RP.absorb(out[:m * width].reshape(m, width), (done + rs - r0) // s, skips[c], c, wa, wb, nb, geos,
-                          seats[c], filts[c], wbuf, wst, ints, zf, body)
+                rows = wbuf[wa, n0:n0 + m] if direct else out[:m * width].reshape(m, width)
+                RP.absorb(rows, rec0, skips[c], c, wa, wb, nb, geos, seats[c], filts[c], wbuf, wst, ints, zf, body,
+                          direct)
             for i in range(wa, wb):
                 RP.feed_window(i, final, wbuf, wst, ints, consts[i], zis[c], params[i], *grids[i - wa])
             done += k
