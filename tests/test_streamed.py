@@ -18,7 +18,7 @@ from regen_suspension import streamed
 from test_road_pass import CASES
 
 # The same estimators on the same rows in the same order: only the sums' association can differ (a
-# wheel's window is fed 2048 rows at a time; a full car's corner is the body point summed in a loop
+# wheel's window is fed 4096 rows at a time; a full car's corner is the body point summed in a loop
 # where the recorded corner takes a matrix product). 1e-10 is the recorded pass's own tolerance
 # against the channel arrays (tests/test_road_pass.py); a lost or doubled row moves a metric by 1e-5 or more.
 RTOL = 1e-10
@@ -207,9 +207,26 @@ def test_cases_on_the_same_inputs_share_them_and_batch_together(monkeypatch):
     for c, alone in zip(S.run_all(cases), [S.run_all([c])[0] for c in cases]):
         np.testing.assert_array_equal(c.quarter_records, alone.quarter_records)
     sizes = []
-    monkeypatch.setattr(streamed, "INPUT_MB", 16.0 * one / 1e6 * 1.5)  # room for one set of inputs, not two
+    room = 16.0 * one / 1e6 * 1.5 + 3 * streamed._window_mb(cases[0])  # one set of inputs and 3 windows, not two
+    monkeypatch.setattr(streamed, "INPUT_MB", room)
     real = streamed._stream_batch
     monkeypatch.setattr(streamed, "_stream_batch", lambda cs, idx, *a: sizes.append(len(idx)) or real(cs, idx, *a))
     got = streamed.run_metrics(cases)
     assert sizes == [3, 3]  # the three cases at one speed share a batch's one set of inputs
     assert all(not isinstance(g, Exception) for g in got)
+
+
+def test_a_streams_metrics_do_not_depend_on_its_round_length(monkeypatch):
+    """Every sum runs on from the last round's in the rows' order, so rounds of another length give the same
+    metrics to the bit; the charging share, a sum over the intervals, is then the recorded pass's exactly."""
+    road = rs.city_road(length_m=200.0)
+    cases = [_prepare(dict(road=road, damper=rs.fixed_re(40.0), speed_kmh=40)),
+             _prepare(dict(road=road, damper=rs.regenerative("continuous_symmetric", "voltage_switched"),
+                           speed_kmh=60))]
+    got = streamed.run_metrics(cases)
+    monkeypatch.setattr(streamed, "CHUNK_STEPS", 1000)  # and not a divisor of the other
+    again = streamed.run_metrics(cases)
+    for g, a, run in zip(got, again, S.run_all(cases)):
+        assert all(x == y or (x != x and y != y) for x, y in zip(g.to_numpy(), a.to_numpy())), (g, a)
+        assert 0.0 < g["charging_fraction"] < 1.0
+        assert g["charging_fraction"] == run.metrics()["charging_fraction"]

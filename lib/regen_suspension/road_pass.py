@@ -369,7 +369,7 @@ def feed(buf, lo, nrows, g0, final, st, c, zero_in_shunt, p, zs, on):
     last = nrows - 2 if final else nrows - 4  # the last interval (local) whose rows have all come
     k0 = int(st[T_NEXT]) - g0
     jumps = c[C_JUMPS] > 0.0
-    theta = 0.0
+    theta = st[R_THETA]  # the running sum, not a chunk's own: the stream's sum is the same however it is chunked
     for q in range(k0, last + 1):
         ca = rec[q, _MODE] == L.MODE_CHARGING
         if ca == (rec[q + 1, _MODE] == L.MODE_CHARGING):  # the common interval: one mode, no switch crossed
@@ -385,7 +385,7 @@ def feed(buf, lo, nrows, g0, final, st, c, zero_in_shunt, p, zs, on):
                 theta += 1.0 if ca else 0.0
                 continue
         theta += _interval(rec, q, st, c, zero_in_shunt, p, zs, on, jumps)
-    st[R_THETA] += theta
+    st[R_THETA] = theta
     st[T_NEXT] = g0 + max(k0, last + 1)
 
 

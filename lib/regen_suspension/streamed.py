@@ -5,7 +5,7 @@ time series. :func:`run_metrics` integrates each case of a batch in rounds of :d
 steps on the recorded path's own loop for its shape (each round from the state the last one ended
 in, so every state is the recorded run's to the bit), a thread per core taking the cases, and folds
 each round's records into the metrics (:func:`regen_suspension.road_pass.absorb` and
-:func:`~regen_suspension.road_pass.feed_window`): only a round's records (2048 steps a case) and
+:func:`~regen_suspension.road_pass.feed_window`): only a round's records (4096 steps a case) and
 each wheel's window of them are ever held, against 112 bytes a step of every case for the whole run.
 
 What it computes, against :func:`~regen_suspension.metrics.road_metrics` of the recorded run
@@ -39,9 +39,13 @@ from .metrics import metrics_from_sums, pass_inputs, weighting_sections
 from .roads import SineRoad
 from .simulation import SimulationError, divergence_message, ensure_loop, input_key, loop_args, pack_cases, run_all
 
-CHUNK_STEPS = 2048  #: steps integrated between two reductions
-#: road inputs of the cases run at once, MB (a batch's cases share the cores): the recorded path holds 100 MB of
-#: records and their inputs at once, so a stream holds no more
+#: steps integrated between two reductions. Each round costs its Python (three calls' dispatch, the slices):
+#: rounds of 4096 against 2048 took 0.89-0.95 of the library sweep's time (three alternating pairs of medians
+#: of 5), about 25 us of wall time a round saved. The metrics do not depend on it (every sum runs on from the
+#: last round's, tested)
+CHUNK_STEPS = 4096
+#: road inputs and windows of the cases run at once, MB (a batch's cases share the cores): the recorded path holds
+#: 100 MB of records and their inputs at once, so a stream holds no more
 INPUT_MB = 100.0
 #: a quarter car's loop records straight into its window once the metrics' window has begun (its record row is
 #: its corner row); False copies every round's records into the window, as a half or full car's are built
@@ -73,8 +77,8 @@ def streamable(case) -> bool:
 def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list:
     """Each case's metrics (as ``run.metrics(settle_s, energy)`` of its recorded run), or the exception it raised.
 
-    The cases run in batches of at most :data:`INPUT_MB` of road inputs (cases on the same inputs hold
-    one copy of them), each batch's cases shared among the cores (longest first); a case that cannot
+    The cases run in batches of at most :data:`INPUT_MB` of road inputs and windows (cases on the same
+    inputs hold one copy of them), each batch's cases shared among the cores (longest first); a case that cannot
     be streamed, or whose Zdot left the switch grid, is run recorded.
     """
     out: list = [None] * len(cases)
@@ -86,11 +90,13 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list
     for i in todo + [None]:
         key = None if i is None else input_key(cases[i])
         mb = 0.0 if i is None else 16.0 * (2 * cases[i].n_steps + 1) * cases[i].wheel_params.shape[0] / 1e6
-        if batch and (i is None or (key not in held and size + mb > INPUT_MB)):
+        win = 0.0 if i is None else _window_mb(cases[i])
+        if batch and (i is None or size + win + (mb if key not in held else 0.0) > INPUT_MB):
             recorded += _stream_batch(cases, batch, settle_s, energy, out)
             batch, size, held = [], 0.0, set()
         if i is not None:
             batch.append(i)
+            size += win
             if key not in held:
                 held.add(key)
                 size += mb
@@ -100,6 +106,12 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list
         except Exception as exc:  # noqa: BLE001 - the caller records it beside the case
             out[i] = exc
     return out
+
+
+def _window_mb(case) -> float:
+    """MB of the windows a streamed case holds (:func:`~regen_suspension.road_pass.streams`), at most a round's rows."""
+    rows = RP.CARRY + min(CHUNK_STEPS, case.n_steps) // case.stride + 2
+    return 8.0 * 14 * rows * case.wheel_params.shape[0] / 1e6
 
 
 def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) -> list:
@@ -184,7 +196,7 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
      widths) = packed
     n = len(chunk)
     nws = np.diff(wheel_off)
-    cap = CHUNK_STEPS // strides + 2  # records a round writes at most: its steps', and the run's last
+    cap = np.minimum(CHUNK_STEPS, nst) // strides + 2  # records a round writes at most: its steps', and the run's last
     streams = RP.streams(n, int(wheel_off[-1]), int(cap.max()))
     wbuf, wst, ints, zf, body = streams
     runs = unrolled.runs()
