@@ -6,6 +6,7 @@ weighted ones must equal the recorded run's :func:`~regen_suspension.metrics.roa
 weighted ones come from the recursive ISO 2631-1 filters instead of the recorded window's spectrum.
 """
 import math
+import types
 
 import numpy as np
 import pytest
@@ -230,3 +231,18 @@ def test_a_streams_metrics_do_not_depend_on_its_round_length(monkeypatch):
         assert all(x == y or (x != x and y != y) for x, y in zip(g.to_numpy(), a.to_numpy())), (g, a)
         assert 0.0 < g["charging_fraction"] < 1.0
         assert g["charging_fraction"] == run.metrics()["charging_fraction"]
+
+
+@pytest.mark.parametrize("rec_start, stride, dt_s", [(0, 1, 9e-4), (0, 1, 6e-4), (3, 2, 5e-4), (1000, 1, 1e-3),
+                                                      (7, 3, 7.2e-4), (0, 1, 1e-3 / 3)])
+def test_the_windows_first_record_is_the_recorded_runs(rec_start, stride, dt_s):
+    """streamed._skip finds the record the recorded run's window starts at (a search of every record time), for
+    settling times on, next to and between the record times."""
+    n_steps = 40000
+    case = types.SimpleNamespace(rec_start=rec_start, stride=stride, dt_s=dt_s, n_steps=n_steps,
+                                 n_records=(n_steps - rec_start) // stride + 1)
+    t = (rec_start + np.arange(case.n_records) * stride) * dt_s
+    for settle in [0.0, 2.0, 1.0, 0.5 * dt_s, 2.0 + 0.25 * dt_s, 2.0 - 0.25 * dt_s, 2.0 + stride * dt_s * 0.75,
+                   float(t[-1] - t[0]), float(t[-1] - t[0]) + 1.0, 123.0 * stride * dt_s, 1e9]:
+        want = int(np.searchsorted(t, t[0] + settle - 0.25 * dt_s))
+        assert streamed._skip(case, settle) == want, (settle, want)

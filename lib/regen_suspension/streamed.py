@@ -64,9 +64,21 @@ def _context(case, j: int):
 
 
 def _skip(case, settle_s: float) -> int:
-    """Records before the metrics' window (as :meth:`~regen_suspension.simulation.Run._window_index`)."""
-    t = (case.rec_start + np.arange(case.n_records) * case.stride) * case.dt_s
-    return int(np.searchsorted(t, t[0] + settle_s - 0.25 * case.dt_s))
+    """Records before the metrics' window: :meth:`~regen_suspension.simulation.Run._window_index`'s search of the
+    record times, on the times next to the arithmetic guess only (each time is the same product as the run's
+    ``t``; building and searching all of them took 11 ms of the 64-case library sweep's serial part)."""
+    n, dt, r0, s = case.n_records, case.dt_s, case.rec_start, case.stride
+
+    def t(r):
+        return float(r0 + r * s) * dt
+
+    target = t(0) + settle_s - 0.25 * dt
+    r = min(max(math.ceil((target / dt - r0) / s), 0), n) if math.isfinite(target) else n
+    while r > 0 and t(r - 1) >= target:  # the first record at or after the target, as searchsorted finds it
+        r -= 1
+    while r < n and t(r) < target:
+        r += 1
+    return r
 
 
 def streamable(case) -> bool:
