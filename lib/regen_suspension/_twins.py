@@ -24,7 +24,7 @@ PHYSICS = (
 
 
 #: numba's ``_nrt=False``: no reference counting of the arrays a function is passed. None of the physics allocates
-#: or returns an array; each takes the parameter row ``p`` and is called four times a step (not inlined), and
+#: or returns an array; each takes the parameter row ``p`` and is called four times a step (mostly not inlined), and
 #: numba's refcount pruning leaves an atomic incref/decref pair of ``p`` on each branch of each (numba issues
 #: 2345, 2350). With them the quarter car's conventional road case took 430 ns a step, without them 166-185 (one
 #: thread, the same results to the bit); and two threads integrating slices of one packed parameter array contended
@@ -32,19 +32,32 @@ PHYSICS = (
 NO_REFCOUNT = {"_nrt": False}
 
 
+def _twin(module, name: str, compiled: dict, **options):
+    """``module.name`` compiled from its own source, the physics it calls being the twins in ``compiled``."""
+    fn = getattr(module, name)
+    ns = dict(module.__dict__)
+    ns.update(compiled)
+    twin = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
+    twin.__module__ = module.__name__
+    twin.__qualname__ = fn.__qualname__
+    twin.__doc__ = fn.__doc__
+    return numba.njit(cache=True, error_model="numpy", **NO_REFCOUNT, **options)(twin)
+
+
 def _compile_all() -> dict:
     compiled: dict = {}
     for module, names in PHYSICS:
         for name in names:
-            fn = getattr(module, name)
-            ns = dict(module.__dict__)
-            ns.update(compiled)
-            twin = types.FunctionType(fn.__code__, ns, fn.__name__, fn.__defaults__, fn.__closure__)
-            twin.__module__ = module.__name__
-            twin.__qualname__ = fn.__qualname__
-            twin.__doc__ = fn.__doc__
-            compiled[name] = numba.njit(cache=True, error_model="numpy", **NO_REFCOUNT)(twin)
+            compiled[name] = _twin(module, name, compiled)
     return compiled
 
 
 JIT = _compile_all()
+
+#: ``wheel_terms`` once more, inlined where it is called (numba's ``inline="always"``): what the four stages of
+#: an unrolled kernel's plain step call (:mod:`regen_suspension.unrolled`); the refinements keep the call. On the
+#: fixed-Re library grid the integration took 0.48-0.50 s against 0.53-0.56 s (three alternating runs) and a
+#: full-car road case 0.097-0.106 s against 0.105-0.113 s, the same results to the bit; its compile costs
+#: about 1 s more for the quarter car's kernel and 4 s for the full car's. Inlining its callees too
+#: (``damper_force``) made the library's integration slower (0.61 s against 0.49 s).
+JIT_INLINE = {"wheel_terms": _twin(model, "wheel_terms", JIT, inline="always")}

@@ -5,7 +5,8 @@ which costs it 2.3 and 3.0 times the unrolled loop's time on a slider's quarter-
 the library sweep, and 1.24 times on a full-car road case (``make bench``, key ``unrolled_speedup``,
 2026-12-24, once neither counted array references: :data:`regen_suspension._twins.NO_REFCOUNT`;
 before, 3.4, 4.2 and 1.7). The same loop
-written with one scalar per state entry and per wheel input keeps everything in registers. This
+written with one scalar per state entry and per wheel input keeps everything in registers, and the
+plain step's four stages inline the wheel's physics (:data:`regen_suspension._twins.JIT_INLINE`). This
 module emits that loop for each shape (body coordinates, wheels) of :data:`SHAPES`, with the very
 operations, in the very order, of the generic kernel, so the results are bit-identical (tested). A
 step across a kink is redone in the loop itself, as SUBSTEPS scalar RK4 pieces
@@ -45,9 +46,10 @@ import numpy as np
 
 from regen_suspension import _layout as L
 from regen_suspension import integrator as S
-from regen_suspension._twins import JIT
+from regen_suspension._twins import JIT, JIT_INLINE
 
 _wheel_terms = JIT["wheel_terms"]
+_wheel_terms_inline = JIT_INLINE["wheel_terms"]  # the plain step's four stages (see _twins.JIT_INLINE)
 N_AUX = {N_AUX}
 HOLD_NONE = np.int64(L.FORCE_NONE)  # one integer type for every hold, so each function compiles once
 HOLD_SHUNT = np.int64(L.FORCE_SHUNT)
@@ -56,10 +58,11 @@ WHEEL = tuple(np.int64(j) for j in range({max(nw for _, nw in SHAPES)}))  # a wh
 '''
 
 
-def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None):
+def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None, fn="_wheel_terms"):
     """Lines evaluating the right-hand side at ``state`` into ``d<stage><q>`` and regime ``r<stage>``.
 
-    ``hold``: the names of the wheels' held circuit modes (none: the controller chooses).
+    ``hold``: the names of the wheels' held circuit modes (none: the controller chooses); ``fn``: the name
+    of the wheel's function (``_wheel_terms_inline`` in the plain step).
     """
     pad = " " * ind
     lines.append(f"{pad}gb0 = 0.0")
@@ -77,7 +80,7 @@ def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None):
             lines.append(f"{pad}vb += g{j}_{k} * {state[2 * k + 1]}")
         aux = (f"fd{j}, tg{j}, cu{j}, rr{j}, md{j}, ft{j}" if keep_aux else "_fd, _tg, _cu, _rr, _md, _ft")
         held = f", {hold[j]}" if hold else ""
-        lines.append(f"{pad}f, accu, di, {aux}, rj = _wheel_terms(zb, vb, {state[o]}, {state[o + 1]}, {state[o + 2]}, "
+        lines.append(f"{pad}f, accu, di, {aux}, rj = {fn}(zb, vb, {state[o]}, {state[o + 1]}, {state[o + 2]}, "
                      f"{u[j]}, {w[j]}, p{j}{held})")
         for k in range(nb):
             lines.append(f"{pad}gb{k} -= g{j}_{k} * f")
@@ -375,7 +378,8 @@ def kernel_source(nb: int, nw: int) -> str:
         a(f"            b = {j} * ns + jj")
         a(f"            u0_{j}, w0_{j}, u1_{j} = xo[b], vo[b], xo[b + 1]")
         a(f"            w1_{j}, u2_{j}, w2_{j} = vo[b + 1], xo[b + 2], vo[b + 2]")
-    _ev(L, 8, "a", s, [f"u0_{j}" for j in range(nw)], [f"w0_{j}" for j in range(nw)], nb, nw, True)
+    hot = "_wheel_terms_inline"
+    _ev(L, 8, "a", s, [f"u0_{j}" for j in range(nw)], [f"w0_{j}" for j in range(nw)], nb, nw, True, fn=hot)
     a("        m = n_ - rec_start")
     a("        if m >= 0 and m % stride == 0:")
     a("            o = r * width")
@@ -393,13 +397,13 @@ def kernel_source(nb: int, nw: int) -> str:
     a("            r += 1")
     for q in range(n):
         a(f"        t{q} = s{q} + h2 * da{q}")
-    _ev(L, 8, "b", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False)
+    _ev(L, 8, "b", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False, fn=hot)
     for q in range(n):
         a(f"        t{q} = s{q} + h2 * db{q}")
-    _ev(L, 8, "c", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False)
+    _ev(L, 8, "c", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False, fn=hot)
     for q in range(n):
         a(f"        t{q} = s{q} + dt * dc{q}")
-    _ev(L, 8, "e", t, [f"u2_{j}" for j in range(nw)], [f"w2_{j}" for j in range(nw)], nb, nw, False)
+    _ev(L, 8, "e", t, [f"u2_{j}" for j in range(nw)], [f"w2_{j}" for j in range(nw)], nb, nw, False, fn=hot)
     a("        if ra == rb and ra == rc and ra == re:")
     for q in range(n):
         a(f"            s{q} = s{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})")
