@@ -89,7 +89,7 @@ unrolled_speedup, unrolled_speedup_detail
     full-car road case (the same, four wheels) and the library sweep's 64 cases; integration only.
     The smallest of the three is ``unrolled_speedup``; the code generation stays while it is above 1.5.
     Since the physics counts no array references (:data:`regen_suspension._twins.NO_REFCOUNT`) the
-    full car's figure is below that (1.24-1.33 on 2026-12-24; the quarter car's 2.3-3.5).
+    full car's figure is below that (1.24-1.38 on 2026-12-24; the quarter car's 2.3-3.7).
 warmup_s
     Import plus first calls with an empty compilation cache, in a fresh
     process.
