@@ -55,9 +55,10 @@ def _compile_all() -> dict:
 JIT = _compile_all()
 
 #: ``wheel_terms`` once more, inlined where it is called (numba's ``inline="always"``): what the four stages of
-#: an unrolled kernel's plain step call (:mod:`regen_suspension.unrolled`); the refinements keep the call. On the
-#: fixed-Re library grid the integration took 0.48-0.50 s against 0.53-0.56 s (three alternating runs) and a
-#: full-car road case 0.097-0.106 s against 0.105-0.113 s, the same results to the bit; its compile costs
-#: about 1 s more for the quarter car's kernel and 4 s for the full car's. Inlining its callees too
-#: (``damper_force``) made the library's integration slower (0.61 s against 0.49 s).
+#: the quarter car's unrolled plain step call (:mod:`regen_suspension.unrolled`); the refinements keep the call.
+#: On the fixed-Re library grid the integration took 0.48-0.50 s against 0.53-0.56 s (three alternating runs),
+#: the same results to the bit, for about 1 s more of cold compile. In the full car's kernel it gained less
+#: (a road case 0.097-0.106 s against 0.105-0.113 s) for 4 s more of compile at every edit of the physics, so
+#: the half and full car keep the call. Inlining its callees too (``damper_force``) made the library's
+#: integration slower (0.61 s against 0.49 s).
 JIT_INLINE = {"wheel_terms": _twin(model, "wheel_terms", JIT, inline="always")}

@@ -6,7 +6,8 @@ the library sweep, and 1.24 times on a full-car road case (``make bench``, key `
 2026-12-24, once neither counted array references: :data:`regen_suspension._twins.NO_REFCOUNT`;
 before, 3.4, 4.2 and 1.7). The same loop
 written with one scalar per state entry and per wheel input keeps everything in registers, and the
-plain step's four stages inline the wheel's physics (:data:`regen_suspension._twins.JIT_INLINE`). This
+quarter car's plain step inlines the wheel's physics in its four stages
+(:data:`regen_suspension._twins.JIT_INLINE`). This
 module emits that loop for each shape (body coordinates, wheels) of :data:`SHAPES`, with the very
 operations, in the very order, of the generic kernel, so the results are bit-identical (tested). A
 step across a kink is redone in the loop itself, as SUBSTEPS scalar RK4 pieces
@@ -49,7 +50,7 @@ from regen_suspension import integrator as S
 from regen_suspension._twins import JIT, JIT_INLINE
 
 _wheel_terms = JIT["wheel_terms"]
-_wheel_terms_inline = JIT_INLINE["wheel_terms"]  # the plain step's four stages (see _twins.JIT_INLINE)
+_wheel_terms_inline = JIT_INLINE["wheel_terms"]  # the quarter car's plain step (see _twins.JIT_INLINE)
 N_AUX = {N_AUX}
 HOLD_NONE = np.int64(L.FORCE_NONE)  # one integer type for every hold, so each function compiles once
 HOLD_SHUNT = np.int64(L.FORCE_SHUNT)
@@ -62,7 +63,7 @@ def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None, fn="_wheel_
     """Lines evaluating the right-hand side at ``state`` into ``d<stage><q>`` and regime ``r<stage>``.
 
     ``hold``: the names of the wheels' held circuit modes (none: the controller chooses); ``fn``: the name
-    of the wheel's function (``_wheel_terms_inline`` in the plain step).
+    of the wheel's function (``_wheel_terms_inline`` in the quarter car's plain step).
     """
     pad = " " * ind
     lines.append(f"{pad}gb0 = 0.0")
@@ -378,7 +379,7 @@ def kernel_source(nb: int, nw: int) -> str:
         a(f"            b = {j} * ns + jj")
         a(f"            u0_{j}, w0_{j}, u1_{j} = xo[b], vo[b], xo[b + 1]")
         a(f"            w1_{j}, u2_{j}, w2_{j} = vo[b + 1], xo[b + 2], vo[b + 2]")
-    hot = "_wheel_terms_inline"
+    hot = "_wheel_terms_inline" if nw == 1 else "_wheel_terms"  # the quarter car's (see _twins.JIT_INLINE)
     _ev(L, 8, "a", s, [f"u0_{j}" for j in range(nw)], [f"w0_{j}" for j in range(nw)], nb, nw, True, fn=hot)
     a("        m = n_ - rec_start")
     a("        if m >= 0 and m % stride == 0:")
