@@ -500,13 +500,18 @@ B_SIZE = B_ACC0 + 4
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _section(x, b0, b1, b2, a1, a2, z0, z1):
+    """One biquad (transposed direct form II) on scalars: ``(y, z0, z1)`` after sample x."""
+    y = b0 * x + z0
+    return y, b1 * x - a1 * y + z1, b2 * x - a2 * y
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _filter(x, coef, z):
-    """One sample through a chain of biquads (transposed direct form II); ``coef[k] = b0, b1, b2, a1, a2``."""
+    """One sample through a chain of biquads (transposed direct form II, :func:`_section`); ``coef[k] = b0, b1, b2,
+    a1, a2``; the state ``z[k]`` is updated in place."""
     for k in range(coef.shape[0]):
-        y = coef[k, 0] * x + z[k, 0]
-        z[k, 0] = coef[k, 1] * x - coef[k, 3] * y + z[k, 1]
-        z[k, 1] = coef[k, 2] * x - coef[k, 4] * y
-        x = y
+        x, z[k, 0], z[k, 1] = _section(x, coef[k, 0], coef[k, 1], coef[k, 2], coef[k, 3], coef[k, 4], z[k, 0], z[k, 1])
     return x
 
 
@@ -537,13 +542,6 @@ def feed_window(i, final, wbuf, wst, ints, c, zero_in_shunt, p, zs, on) -> None:
     keep = min(CARRY, n)
     wbuf[i, :keep] = wbuf[i, n - keep:n]
     ints[i] = keep, keep, g0 + n - keep
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _section(x, b0, b1, b2, a1, a2, z0, z1):
-    """One biquad of :func:`_filter` on scalars: ``(y, z0, z1)`` after sample x (its operations, in its order)."""
-    y = b0 * x + z0
-    return y, b1 * x - a1 * y + z1, b2 * x - a2 * y
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
