@@ -264,6 +264,58 @@ def test_the_integrator_holds_modes_in_its_own_state_not_in_the_parameters():
     assert np.array_equal(P, before)
 
 
+def test_a_held_integration_run_with_no_mode_held_is_the_held_one_to_the_bit():
+    # around a located switch the refinement integrates with the start's modes held; where every stage chose
+    # those modes anyway it runs with none held (once, not twice): that must be the held integration to the bit,
+    # and, where it says so ("kept"), the integration with none held too. And the crossing's state at the
+    # switch it returns is the held integration to that fraction (kept from the search, not run again)
+    from regen_suspension import integrator as I
+    from regen_suspension.model import N_AUX
+
+    d = rs.regenerative("discontinuous_asymmetric", "voltage_switched")  # kinks at 0 and the knees, the clamp
+    case = prepare_case(rs.SineRoad(0.01, 9.0), d, None, 1.0)
+    (_, rec, _), = run_cases([case])
+    rec = rec.reshape(-1, case.width)
+    modes_ch = rec[:, 11]
+    rows = sorted({r + k for r in np.flatnonzero(np.diff(modes_ch)) for k in (-1, 0, 1)} - {-1, len(rec) - 1})
+    assert len(rows) > 20
+    P, geo = case.wheel_params, np.ascontiguousarray(case.geometry[:, :3])
+    hold = np.zeros(1, np.int64)
+    mdl = (P, geo, case.inv_mass, case.n_body, hold)
+    n = case.y0.size
+    ws = (np.empty((I.WS_ROWS, n)), np.empty((2, 1, N_AUX)))
+    held, unheld, tracked, qb = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    tally = {"kept": 0, "held": 0, "differ": 0, "crossings": 0}
+    for r in rows:
+        x = np.array([rec[r, 0], rec[r, 1], rec[r, 3], rec[r, 4], case.y0[4]])
+        u0, w0, u2, w2 = rec[r, 12], rec[r, 13], rec[r + 1, 12], rec[r + 1, 13]
+        uu = np.array([[u0], [w0], [0.5 * (u0 + u2)], [0.5 * (w0 + w2)], [u2], [w2]])
+        modes = np.array([modes_ch[r]])
+        for sa, sc in ((0.0, 1.0), (0.0, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 1.0)):
+            I._held(hold, modes)
+            I._kinked_pieces(x, uu, sa, sc, case.dt_s, mdl, held, ws)
+            I._release(hold)
+            I._kinked_pieces(x, uu, sa, sc, case.dt_s, mdl, unheld, ws)
+            kept = I._tracked_kinked(x, uu, sa, sc, case.dt_s, mdl, tracked, ws, modes)
+            assert hold[0] == L.FORCE_NONE  # released
+            assert np.array_equal(tracked, held), (r, sa, sc)
+            if kept:
+                assert np.array_equal(tracked, unheld), (r, sa, sc)
+            tally["kept" if kept else "held"] += 1
+            tally["differ"] += not np.array_equal(held, unheld)
+            zx, zy = I._wheel_rate_jit(x, 0, geo, 1), I._wheel_rate_jit(held, 0, geo, 1)
+            zs = I.switch_velocity(zx, zy, P[0])
+            if (zx - zs) * (zy - zs) < 0.0:  # a switch in the piece: the crossing's state at its fraction
+                I._held(hold, modes)
+                b = I._crossing(x, uu, sa, sc, case.dt_s, mdl, 0, zx - zs, zy - zs, zs, held, qb, ws)
+                I._kinked_pieces(x, uu, sa, b, case.dt_s, mdl, tracked, ws)
+                I._release(hold)
+                assert sa < b <= sc and np.array_equal(qb, tracked), (r, sa, sc)
+                tally["crossings"] += 1
+    # both ways were taken, on pieces where the held and the free integrations differ
+    assert tally["kept"] > 20 and tally["held"] > 10 and tally["differ"] > 10 and tally["crossings"] > 10, tally
+
+
 def test_one_linear_model_the_quarter_car_is_its_one_wheel_case():
     # the quarter car's state space is the general one with one body coordinate over one wheel:
     # its A written out from (2.3.1)/(2.3.2), entry by entry, and the vehicle path's step rule the same

@@ -94,9 +94,14 @@ WS_K = 6  # _rk4_piece: stages and the stage state (5 rows)
 WS_PIECE = 11  # _pieces
 WS_MODES = 12  # _modes_at
 WS_CROSS = 13  # _crossing
-WS_LOC = 14  # _locate_in (5 rows)
-WS_STEP = 19  # _located (2 rows)
-WS_ROWS = 21
+WS_LOC = 14  # _locate_in (7 rows)
+WS_STEP = 21  # _located (3 rows)
+WS_TRACK = 24  # _tracked_pieces
+WS_ROWS = 25
+# what a piece checks of its stages' circuit modes (:func:`_piece_modes`)
+TRACK_NONE = 0  # nothing
+TRACK_LEARN = 1  # every stage's modes those of the first stage, which it writes into ``modes``
+TRACK_HELD = 2  # every stage's modes ``modes``
 
 
 # The helpers below allocate nothing and are compiled without reference counting (``_nrt=False``, as the physics:
@@ -129,6 +134,29 @@ def _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
     Writes the new state into ``out``; returns whether the regime changed across the stages.
     ``ws`` is the case's workspace (:func:`_workspace`).
     """
+    return _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, ws[0][WS_UA][:0], TRACK_NONE)[0]
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _agrees(aux, modes, track):
+    """Whether every wheel's circuit mode in ``aux`` is ``modes[j]`` (always, for TRACK_NONE)."""
+    if track != TRACK_NONE:
+        for j in range(modes.size):
+            if aux[j, 4] != modes[j]:
+                return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, modes, track):
+    """:func:`_rk4_piece`, returning ``(changed, agree)``: whether the regime changed across the stages,
+    and whether every stage's every wheel was in mode ``modes[j]`` (``track``: TRACK_HELD; TRACK_LEARN
+    first writes the first stage's modes into ``modes``; TRACK_NONE checks nothing).
+
+    Where no mode is held and the stages agree, the piece is, to the bit, the piece with ``modes`` held:
+    the controller then computes the force of the mode it would have chosen
+    (:func:`~regen_suspension.circuit.controller_setting`), and the regimes are the same.
+    """
     n = x.size
     nw = uu.shape[1]
     h = (sc - sa) * dt
@@ -141,20 +169,27 @@ def _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
     _interp(uu, sc, uc, wc)
     ka, kb, kc, ke, t = rows[WS_K][:n], rows[WS_K + 1][:n], rows[WS_K + 2][:n], rows[WS_K + 3][:n], rows[WS_K + 4][:n]
     ra = _ev(x, ua, wa, mdl, ka, aux)
+    if track == TRACK_LEARN:
+        for j in range(modes.size):
+            modes[j] = aux[j, 4]
+    agree = _agrees(aux, modes, track)
     hh = 0.5 * h
     for q in range(n):
         t[q] = x[q] + hh * ka[q]
     rb = _ev(t, ub, wb, mdl, kb, aux)
+    agree = agree and _agrees(aux, modes, track)
     for q in range(n):
         t[q] = x[q] + hh * kb[q]
     rc = _ev(t, ub, wb, mdl, kc, aux)
+    agree = agree and _agrees(aux, modes, track)
     for q in range(n):
         t[q] = x[q] + h * kc[q]
     rd = _ev(t, uc, wc, mdl, ke, aux)
+    agree = agree and _agrees(aux, modes, track)
     h6 = h / 6.0
     for q in range(n):
         out[q] = x[q] + h6 * (ka[q] + 2.0 * kb[q] + 2.0 * kc[q] + ke[q])
-    return not (ra == rb and ra == rc and ra == rd)
+    return not (ra == rb and ra == rc and ra == rd), agree
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
@@ -196,6 +231,47 @@ def _pieces(x, uu, sa, sc, dt, mdl, out, ws):
         qc = sa + (sc - sa) * (m + 1.0) / SUBSTEPS
         _rk4_piece(cur, uu, qa, qc, dt, mdl, out, ws)
         _copy(cur, out)
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _tracked_pieces(x, uu, sa, sc, dt, mdl, out, ws, modes):
+    """:func:`_pieces` over [sa, sc] with the modes ``modes`` held, to the bit; returns whether no piece held them.
+
+    Each piece runs with no mode held (the hold must be released) and is kept where its stages all chose
+    ``modes`` (:func:`_piece_modes`): it is then the held piece. A piece whose stages did not is run again
+    with the modes held. Where every piece was kept, the result is also :func:`_pieces` with no mode held.
+    """
+    cur = ws[0][WS_TRACK][: x.size]
+    _copy(cur, x)
+    kept = True
+    for m in range(SUBSTEPS):
+        qa = sa + (sc - sa) * m / SUBSTEPS
+        qc = sa + (sc - sa) * (m + 1.0) / SUBSTEPS
+        if not _piece_modes(cur, uu, qa, qc, dt, mdl, out, ws, modes, TRACK_HELD)[1]:
+            _held(mdl[4], modes)
+            _rk4_piece(cur, uu, qa, qc, dt, mdl, out, ws)
+            _release(mdl[4])
+            kept = False
+        _copy(cur, out)
+    return kept
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _tracked_kinked(x, uu, sa, sc, dt, mdl, out, ws, modes):
+    """:func:`_kinked_pieces` with the modes ``modes`` held, to the bit; returns whether it is also the one with none held.
+
+    As :func:`_tracked_pieces`: run with no mode held (the hold must be released) wherever the stages
+    chose ``modes``; the whole held refinement where the first piece's did not.
+    """
+    changed, agree = _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, modes, TRACK_HELD)
+    if not agree:
+        _held(mdl[4], modes)
+        _kinked_pieces(x, uu, sa, sc, dt, mdl, out, ws)
+        _release(mdl[4])
+        return False
+    if changed:
+        return _tracked_pieces(x, uu, sa, sc, dt, mdl, out, ws, modes)
+    return True
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
@@ -267,9 +343,14 @@ def _modes_at(x, u, w, mdl, modes, ws):
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
-def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, ws):
-    """Fraction of the step in [s, sc] where wheel j's Zdot reaches zs (Illinois on the held integration)."""
+def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, y, qb, ws):
+    """Fraction of the step in [s, sc] where wheel j's Zdot reaches zs (Illinois on the held integration).
+
+    ``y``: the held integration's state at sc. The held state at the returned fraction goes into ``qb``
+    (the integration that found it, kept rather than run again).
+    """
     q = ws[0][WS_CROSS][: x.size]
+    _copy(qb, y)
     a, b = s, sc
     side = 0
     for _it in range(60):
@@ -282,6 +363,7 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, ws):
         gc = _wheel_rate_jit(q, j, mdl[1], mdl[3]) - zs
         if gc == 0.0:
             a = b = c
+            _copy(qb, q)
             break
         if (gc > 0.0) == (ga > 0.0):
             a, ga = c, gc
@@ -290,6 +372,7 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, ws):
             side = -1
         else:
             b, gb = c, gc
+            _copy(qb, q)
             if side == 1:
                 ga *= 0.5
             side = 1
@@ -297,7 +380,7 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, ws):
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
-def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
+def _locate_in(x_in, uu, sa, sc, dt, mdl, modes0, agree0, out, ws):
     """RK4 over [sa, sc] of the step with each mode switch located and restarted from.
 
     Every wheel's mode at the piece's start is held (its force law continued smoothly,
@@ -306,6 +389,12 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
     found by the Illinois method on the held integration. The state is advanced to the earliest
     such switch, that wheel's mode changes, and the piece resumes from there. No RK4 stage then
     straddles a jump, and RK4 keeps its order. Every hold is released before returning.
+
+    ``modes0``: every wheel's mode at the start; ``agree0``: whether every stage of the piece with no mode
+    held, which :func:`_located` ran and saw change regime, chose those modes. The work that gives the
+    same numbers is not done twice: a held integration runs with no mode held wherever its stages choose
+    the held modes (:func:`_tracked_kinked`), and is then also the integration with none held; the
+    crossing's integration to the switch is kept (:func:`_crossing`).
     """
     P, geo, nb, hold = mdl[0], mdl[1], mdl[3], mdl[4]
     nw = P.shape[0]
@@ -314,11 +403,19 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
     _copy(x, x_in)
     y = rows[WS_LOC + 1][: x_in.size]
     modes, end, zs = rows[WS_LOC + 2][:nw], rows[WS_LOC + 3][:nw], rows[WS_LOC + 4][:nw]
+    qb, qbest = rows[WS_LOC + 5][: x_in.size], rows[WS_LOC + 6][: x_in.size]
+    _copy(modes, modes0)
     s = sa
-    _modes_at(x, uu[0], uu[1], mdl, modes, ws)
     for _k in range(MAX_SWITCHES):
-        _held(hold, modes)
-        _kinked_pieces(x, uu, s, sc, dt, mdl, y, ws)
+        _release(hold)
+        if _k > 0:
+            kept = _tracked_kinked(x, uu, s, sc, dt, mdl, y, ws, modes)
+        elif agree0:  # the held piece is the one _located ran, whose stages changed regime: its pieces
+            kept = _tracked_pieces(x, uu, s, sc, dt, mdl, y, ws, modes)
+        else:
+            _held(hold, modes)
+            _kinked_pieces(x, uu, s, sc, dt, mdl, y, ws)
+            kept = False
         _modes_at(y, uu[4], uu[5], mdl, end, ws)
         same = True
         for j in range(nw):
@@ -326,7 +423,10 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
                 same = False
                 zs[j] = switch_velocity(_wheel_rate_jit(x, j, geo, nb), _wheel_rate_jit(y, j, geo, nb), P[j])
         if same:  # no net switch: a kink only (tyre, law branch, Re clamp)
-            _kinked_pieces(x, uu, s, sc, dt, mdl, out, ws)
+            if kept:  # the held integration ran with no mode held
+                _copy(out, y)
+            else:
+                _kinked_pieces(x, uu, s, sc, dt, mdl, out, ws)
             return
         _held(hold, modes)
         best, first = sc, -1
@@ -334,11 +434,11 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, out, ws):
             if end[j] != modes[j]:
                 za = _wheel_rate_jit(x, j, geo, nb)
                 zb = _wheel_rate_jit(y, j, geo, nb)
-                b = _crossing(x, uu, s, sc, dt, mdl, j, za - zs[j], zb - zs[j], zs[j], ws)
+                b = _crossing(x, uu, s, sc, dt, mdl, j, za - zs[j], zb - zs[j], zs[j], y, qb, ws)
                 if first < 0 or b < best:
                     best, first = b, j
-        _kinked_pieces(x, uu, s, best, dt, mdl, y, ws)
-        _copy(x, y)
+                    _copy(qbest, qb)
+        _copy(x, qbest)
         s = best
         modes[first] = end[first]
         if s >= sc:
@@ -359,13 +459,15 @@ def _located(x, uu, dt, mdl, out, ws):
     """
     cur = ws[0][WS_STEP][: x.size]
     y = ws[0][WS_STEP + 1][: x.size]
+    modes = ws[0][WS_STEP + 2][: mdl[0].shape[0]]
     _copy(cur, x)
     for m in range(SUBSTEPS):
         sa = m / SUBSTEPS
         sc = (m + 1.0) / SUBSTEPS
         _release(mdl[4])
-        if _rk4_piece(cur, uu, sa, sc, dt, mdl, y, ws):
-            _locate_in(cur, uu, sa, sc, dt, mdl, y, ws)
+        changed, agree = _piece_modes(cur, uu, sa, sc, dt, mdl, y, ws, modes, TRACK_LEARN)
+        if changed:
+            _locate_in(cur, uu, sa, sc, dt, mdl, modes, agree, y, ws)
         _copy(cur, y)
     _copy(out, cur)
 

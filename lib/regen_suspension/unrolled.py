@@ -59,11 +59,12 @@ WHEEL = tuple(np.int64(j) for j in range({max(nw for _, nw in SHAPES)}))  # a wh
 '''
 
 
-def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None, fn="_wheel_terms"):
+def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None, fn="_wheel_terms", mode=None):
     """Lines evaluating the right-hand side at ``state`` into ``d<stage><q>`` and regime ``r<stage>``.
 
     ``hold``: the names of the wheels' held circuit modes (none: the controller chooses); ``fn``: the name
-    of the wheel's function (``_wheel_terms_inline`` in the quarter car's plain step).
+    of the wheel's function (``_wheel_terms_inline`` in the quarter car's plain step); ``mode``: a prefix
+    under which each wheel's circuit mode is kept (``<mode><j>``), where ``keep_aux`` keeps none.
     """
     pad = " " * ind
     lines.append(f"{pad}gb0 = 0.0")
@@ -79,7 +80,8 @@ def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None, fn="_wheel_
         for k in range(nb):
             lines.append(f"{pad}zb += g{j}_{k} * {state[2 * k]}")
             lines.append(f"{pad}vb += g{j}_{k} * {state[2 * k + 1]}")
-        aux = (f"fd{j}, tg{j}, cu{j}, rr{j}, md{j}, ft{j}" if keep_aux else "_fd, _tg, _cu, _rr, _md, _ft")
+        md = f"{mode}{j}" if mode else "_md"
+        aux = (f"fd{j}, tg{j}, cu{j}, rr{j}, md{j}, ft{j}" if keep_aux else f"_fd, _tg, _cu, _rr, {md}, _ft")
         held = f", {hold[j]}" if hold else ""
         lines.append(f"{pad}f, accu, di, {aux}, rj = {fn}(zb, vb, {state[o]}, {state[o + 1]}, {state[o + 2]}, "
                      f"{u[j]}, {w[j]}, p{j}{held})")
@@ -173,32 +175,47 @@ def located_source(nb: int, nw: int) -> str:
     L = []
     a = L.append
 
-    # one RK4 piece over [sa, sc] of the step: S._rk4_piece
-    a(jit)
-    a(f"def piece_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m):")
-    a(f'    """:func:`~regen_suspension.integrator._rk4_piece`, {nb} body coordinate(s) on {nw} wheel(s)."""')
-    L += ctx + unpack
-    a(f"    {', '.join(hs)}, = H")
-    a("    h = (sc - sa) * dt")
-    a("    sb = 0.5 * (sa + sc)")
-    _inputs(L, "    ", nw, ("sa", "sb", "sc"))
-    ts = [f"t{q}" for q in range(n)]
-    stage = lambda name, st, tag: _ev(L, 4, name, st, [f"u{tag}_{j}" for j in range(nw)],  # noqa: E731
-                                      [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, hs)
-    stage("a", xs, "a")
-    a("    hh = 0.5 * h")
-    L += [f"    t{q} = x{q} + hh * da{q}" for q in range(n)]
-    stage("b", ts, "b")
-    L += [f"    t{q} = x{q} + hh * db{q}" for q in range(n)]
-    stage("c", ts, "b")
-    L += [f"    t{q} = x{q} + h * dc{q}" for q in range(n)]
-    stage("e", ts, "c")
-    a("    h6 = h / 6.0")
-    a("    return " + _tup([f"x{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})" for q in range(n)])
-      + ", not (ra == rb and ra == rc and ra == re)")
+    # one RK4 piece over [sa, sc] of the step: S._rk4_piece (piece_), and S._piece_modes with no mode held:
+    # tpiece_ checks every stage's modes against M (TRACK_HELD), lpiece_ against its first stage's (TRACK_LEARN)
+    for name, track in (("piece", None), ("tpiece", "held"), ("lpiece", "learn")):
+        a(jit)
+        extra = {None: "H, ", "held": "M, ", "learn": ""}[track]
+        a(f"def {name}_{S_}(X, UU, sa, sc, dt, {extra}P, geo, inv_m):")
+        a(f'    """:func:`~regen_suspension.integrator.{"_rk4_piece" if track is None else "_piece_modes"}`'
+          f'{"" if track is None else " (" + track + ")"}, {nb} body coordinate(s) on {nw} wheel(s)."""')
+        L += ctx + unpack
+        if track is None:
+            a(f"    {', '.join(hs)}, = H")
+        elif track == "held":
+            a(f"    {', '.join(f'mm{j}' for j in range(nw))}, = M")
+        a("    h = (sc - sa) * dt")
+        a("    sb = 0.5 * (sa + sc)")
+        _inputs(L, "    ", nw, ("sa", "sb", "sc"))
+        ts = [f"t{q}" for q in range(n)]
+        held = hs if track is None else ["HOLD_NONE"] * nw
+        stage = lambda nm, st, tag: _ev(L, 4, nm, st, [f"u{tag}_{j}" for j in range(nw)],  # noqa: E731
+                                        [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, held,
+                                        mode=f"md{nm}_" if track else None)
+        stage("a", xs, "a")
+        a("    hh = 0.5 * h")
+        L += [f"    t{q} = x{q} + hh * da{q}" for q in range(n)]
+        stage("b", ts, "b")
+        L += [f"    t{q} = x{q} + hh * db{q}" for q in range(n)]
+        stage("c", ts, "b")
+        L += [f"    t{q} = x{q} + h * dc{q}" for q in range(n)]
+        stage("e", ts, "c")
+        a("    h6 = h / 6.0")
+        ret = ("    return " + _tup([f"x{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})" for q in range(n)])
+               + ", not (ra == rb and ra == rc and ra == re)")
+        if track == "held":
+            ret += ", " + " and ".join(f"md{g}_{j} == mm{j}" for g in "abce" for j in range(nw))
+        elif track == "learn":
+            ret += ", " + " and ".join(f"md{g}_{j} == mda_{j}" for g in "bce" for j in range(nw))
+            ret += ", " + _tup([f"mda_{j}" for j in range(nw)])
+        a(ret)
+        a("\n")
 
     # S._kinked_pieces: the piece, redone in SUBSTEPS pieces when its stages see a kink
-    a("\n")
     a(jit)
     a(f"def kinked_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m):")
     a('    """:func:`~regen_suspension.integrator._kinked_pieces` for this shape."""')
@@ -211,6 +228,33 @@ def located_source(nb: int, nw: int) -> str:
     a("        qc = sa + (sc - sa) * (m + 1.0) / S.SUBSTEPS")
     a(f"        cur, _c = piece_{S_}(cur, UU, qa, qc, dt, H, P, geo, inv_m)")
     a("    return cur")
+
+    # S._tracked_pieces and S._tracked_kinked: the held refinements, run with no mode held where that is the same
+    a("\n")
+    a(jit)
+    a(f"def tpieces_{S_}(X, UU, sa, sc, dt, M, H, P, geo, inv_m):")
+    a('    """:func:`~regen_suspension.integrator._tracked_pieces` for this shape: ``(state, kept)``."""')
+    a("    cur = X")
+    a("    kept = True")
+    a("    for m in range(S.SUBSTEPS):")
+    a("        qa = sa + (sc - sa) * m / S.SUBSTEPS")
+    a("        qc = sa + (sc - sa) * (m + 1.0) / S.SUBSTEPS")
+    a(f"        y, _c, agree = tpiece_{S_}(cur, UU, qa, qc, dt, M, P, geo, inv_m)")
+    a("        if not agree:")
+    a(f"            y, _c = piece_{S_}(cur, UU, qa, qc, dt, H, P, geo, inv_m)")
+    a("            kept = False")
+    a("        cur = y")
+    a("    return cur, kept")
+    a("\n")
+    a(jit)
+    a(f"def tkinked_{S_}(X, UU, sa, sc, dt, M, H, P, geo, inv_m):")
+    a('    """:func:`~regen_suspension.integrator._tracked_kinked` for this shape: ``(state, kept)``."""')
+    a(f"    Y, changed, agree = tpiece_{S_}(X, UU, sa, sc, dt, M, P, geo, inv_m)")
+    a("    if not agree:")
+    a(f"        return kinked_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m), False")
+    a("    if changed:")
+    a(f"        return tpieces_{S_}(X, UU, sa, sc, dt, M, H, P, geo, inv_m)")
+    a("    return Y, True")
 
     # S._modes_at: every wheel's circuit mode, none held
     a("\n")
@@ -238,11 +282,12 @@ def located_source(nb: int, nw: int) -> str:
         a(f"        return vb - x{2 * nb + 3 * j + 1}")
     a("    return math.nan")
 
-    # S._crossing: where wheel j's Zdot reaches zs, Illinois on the held integration
+    # S._crossing: where wheel j's Zdot reaches zs, Illinois on the held integration; the held state there too
     a("\n")
     a(jit)
-    a(f"def crossing_{S_}(X, UU, s, sc, dt, H, j, ga, gb, zs, P, geo, inv_m):")
-    a('    """:func:`~regen_suspension.integrator._crossing` for this shape."""')
+    a(f"def crossing_{S_}(X, UU, s, sc, dt, H, j, ga, gb, zs, Y, P, geo, inv_m):")
+    a('    """:func:`~regen_suspension.integrator._crossing` for this shape: ``(fraction, state there)``."""')
+    a("    QB = Y")
     a("    a, b = s, sc")
     a("    side = 0")
     a("    for _it in range(60):")
@@ -255,6 +300,7 @@ def located_source(nb: int, nw: int) -> str:
     a(f"        gc = rate_{S_}(Q, j, geo) - zs")
     a("        if gc == 0.0:")
     a("            a = b = c")
+    a("            QB = Q")
     a("            break")
     a("        if (gc > 0.0) == (ga > 0.0):")
     a("            a, ga = c, gc")
@@ -263,10 +309,11 @@ def located_source(nb: int, nw: int) -> str:
     a("            side = -1")
     a("        else:")
     a("            b, gb = c, gc")
+    a("            QB = Q")
     a("            if side == 1:")
     a("                ga *= 0.5")
     a("            side = 1")
-    a("    return b")
+    a("    return b, QB")
 
     # S._locate_in: a piece with each mode switch located and restarted from
     ms = [f"m{j}" for j in range(nw)]
@@ -274,18 +321,24 @@ def located_source(nb: int, nw: int) -> str:
     held = _tup([f"HOLD_CHARGING if m{j} == L.MODE_CHARGING else HOLD_SHUNT" for j in range(nw)])
     a("\n")
     a(jit)
-    a(f"def locate_in_{S_}(X, UU, sa, sc, dt, P, geo, inv_m):")
+    a(f"def locate_in_{S_}(X, UU, sa, sc, dt, M0, agree0, P, geo, inv_m):")
     a('    """:func:`~regen_suspension.integrator._locate_in` for this shape."""')
     a(f"    {', '.join(uu)}, = UU")
-    a(f"    U0, W0 = {_tup([f'u0_{j}' for j in range(nw)])}, {_tup([f'w0_{j}' for j in range(nw)])}")
     a(f"    U2, W2 = {_tup([f'u2_{j}' for j in range(nw)])}, {_tup([f'w2_{j}' for j in range(nw)])}")
     a("    x = X")
     a("    s = sa")
-    a(f"    {', '.join(ms)}, = modes_{S_}(x, U0, W0, P, geo, inv_m)")
+    a(f"    {', '.join(ms)}, = M0")
     L += [f"    zs{j} = 0.0" for j in range(nw)]
     a("    for _k in range(S.MAX_SWITCHES):")
+    a(f"        M = {_tup(ms)}")
     a(f"        H = {held}")
-    a(f"        y = kinked_{S_}(x, UU, s, sc, dt, H, P, geo, inv_m)")
+    a("        if _k > 0:")
+    a(f"            y, kept = tkinked_{S_}(x, UU, s, sc, dt, M, H, P, geo, inv_m)")
+    a("        elif agree0:  # the held piece is the one located_ ran, whose stages changed regime: its pieces")
+    a(f"            y, kept = tpieces_{S_}(x, UU, s, sc, dt, M, H, P, geo, inv_m)")
+    a("        else:")
+    a(f"            y = kinked_{S_}(x, UU, s, sc, dt, H, P, geo, inv_m)")
+    a("            kept = False")
     a(f"        {', '.join(es)}, = modes_{S_}(y, U2, W2, P, geo, inv_m)")
     a("        same = True")
     for j in range(nw):
@@ -293,17 +346,21 @@ def located_source(nb: int, nw: int) -> str:
         a("            same = False")
         a(f"            zs{j} = S.switch_velocity(rate_{S_}(x, WHEEL[{j}], geo), rate_{S_}(y, WHEEL[{j}], geo), P[{j}])")
     a("        if same:  # no net switch: a kink only (tyre, law branch, Re clamp)")
+    a("            if kept:  # the held integration ran with no mode held")
+    a("                return y")
     a(f"            return kinked_{S_}(x, UU, s, sc, dt, {none}, P, geo, inv_m)")
     a("        best, first = sc, -1")
+    a("        qbest = y")
     for j in range(nw):
         a(f"        if e{j} != m{j}:")
         a(f"            za = rate_{S_}(x, WHEEL[{j}], geo)")
         a(f"            zb = rate_{S_}(y, WHEEL[{j}], geo)")
-        a(f"            b = crossing_{S_}(x, UU, s, sc, dt, H, WHEEL[{j}], za - zs{j}, zb - zs{j}, zs{j}, P, geo, inv_m)")
+        a(f"            b, qb = crossing_{S_}(x, UU, s, sc, dt, H, WHEEL[{j}], za - zs{j}, zb - zs{j}, zs{j}, y, P, geo,"
+          " inv_m)")
         a("            if first < 0 or b < best:")
         a(f"                best, first = b, {j}")
-    a(f"        y = kinked_{S_}(x, UU, s, best, dt, H, P, geo, inv_m)")
-    a("        x = y")
+        a("                qbest = qb")
+    a("        x = qbest")
     a("        s = best")
     for j in range(nw):
         a(f"        if first == {j}:")
@@ -321,9 +378,9 @@ def located_source(nb: int, nw: int) -> str:
     a("    for m in range(S.SUBSTEPS):")
     a("        sa = m / S.SUBSTEPS")
     a("        sc = (m + 1.0) / S.SUBSTEPS")
-    a(f"        y, changed = piece_{S_}(cur, UU, sa, sc, dt, {none}, P, geo, inv_m)")
+    a(f"        y, changed, agree, M = lpiece_{S_}(cur, UU, sa, sc, dt, P, geo, inv_m)")
     a("        if changed:")
-    a(f"            y = locate_in_{S_}(cur, UU, sa, sc, dt, P, geo, inv_m)")
+    a(f"            y = locate_in_{S_}(cur, UU, sa, sc, dt, M, agree, P, geo, inv_m)")
     a("        cur = y")
     a("    return cur")
     return "\n".join(L) + "\n"
