@@ -413,11 +413,12 @@ def pack_cases(chunk: list[Case]) -> tuple:
             road_span[q] = size, size
             continue
         key = input_key(c)
-        if key not in first:
-            first[key] = q
-            road_span[q] = size, size + c.wheel_params.shape[0] * (2 * c.n_steps + 1)
-            size = road_span[q, 1]
-        road_span[q] = road_span[first[key]]
+        if key in first:  # the same inputs as an earlier case: its span
+            road_span[q] = road_span[first[key]]
+            continue
+        first[key] = q
+        road_span[q] = size, size + c.wheel_params.shape[0] * (2 * c.n_steps + 1)
+        size = road_span[q, 1]
     xo_all, vo_all = np.empty(size), np.empty(size)
     for q in first.values():  # filled in place: one set of inputs at a time beside the batch's
         a, b = road_span[q]

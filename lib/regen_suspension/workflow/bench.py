@@ -28,7 +28,9 @@ full_car_road_case_s
 switched_sweep_s, switched_over_feasible
     The sine sweep of ``sine_sweep_s`` with the (2.2.1) target and the voltage-switched policy,
     whose force jumps at the threshold: every switch is located within its step (Illinois on the
-    held mode). The ratio to ``sine_sweep_s`` is the cost of the location.
+    held mode). ``switched_over_feasible``, the cost of the location, is the median of five ratios, each
+    of the two sweeps run one after the other (``switched_over_feasible_pairs``: the seconds of each pair);
+    ``switched_sweep_s`` is the median of those switched sweeps.
 switched_peak_trans_default, switched_peak_trans_fine
     Its body-mode peak of the acceleration transmissibility at 1 Hz with the default step and with
     0.1 ms (the README quotes it; 2.46 and 2.51 before the switches were located).
@@ -138,6 +140,7 @@ TARGETS = {
     "library_sweep_points_per_s": (">=", 100.0),
     "ns_per_rk4_step_per_core": ("<=", 100.0),
     "dask_vs_serial_ratio": ("<=", 1.2),  # issue 20's targets
+    "switched_over_feasible": ("<=", 1.6),
     "papermill_overhead_s_per_case": ("<=", 2.0),
     "widget_update_s": ("<=", 0.3),
     "panel_update_max_s": ("<=", 0.3),
@@ -391,8 +394,19 @@ def run_benchmark() -> dict:
 
     switched = D.regenerative("discontinuous_asymmetric", "voltage_switched")
     rs.sine_sweep(SINE_FREQS[:4], 0.01, switched)
-    out["switched_sweep_s"] = _median_time(lambda: rs.sine_sweep(SINE_FREQS, 0.01, switched))
-    out["switched_over_feasible"] = out["switched_sweep_s"] / out["sine_sweep_s"]
+    # the two sweeps in turn, each ratio from one pair: the machine's speed drifts by tens of % within a
+    # minute, more than the ratio is asked to tell (the sine sweep alone was timed a minute earlier)
+    pairs = []
+    for _ in range(5):
+        t = time.perf_counter()
+        rs.sine_sweep(SINE_FREQS, 0.01, D.regenerative())
+        t_feasible = time.perf_counter() - t
+        t = time.perf_counter()
+        rs.sine_sweep(SINE_FREQS, 0.01, switched)
+        pairs.append((t_feasible, time.perf_counter() - t))
+    out["switched_sweep_s"] = statistics.median(b for _, b in pairs)
+    out["switched_over_feasible"] = statistics.median(b / a for a, b in pairs)
+    out["switched_over_feasible_pairs"] = [[a, b] for a, b in pairs]
     one = rs.SineRoad(0.01, 1.0)
     out["switched_peak_trans_default"] = float(rs.simulate(one, switched, None, 20.0).metrics()["acc_trans"])
     out["switched_peak_trans_fine"] = float(rs.simulate(one, switched, None, 20.0, dt_s=1e-4).metrics()["acc_trans"])
@@ -464,7 +478,7 @@ def main(argv=None) -> int:
     path.write_text(json.dumps(res, indent=2) + "\n")
     print(f"{'key':24s} {'value':>12s}  target   met")
     for k in ("sine_sweep_s", "baseline_s_per_case", "speedup_vs_solve_ivp", "max_rel_err", "road_case_s",
-              "full_car_road_case_s", "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
+              "full_car_road_case_s", "switched_sweep_s", "switched_over_feasible", "speed_sweep_s", "widget_update_s", "panel_update_max_s", "bad_parameter_exit_s", "guard_refusal_s",
               "guard_refusal_peak_mb", "warmup_s", "peak_rss_mb", "library_sweep_points_per_s",
               "library_sweep_integrate_s", "ns_per_rk4_step_per_core", "dask_vs_serial_ratio", "papermill_overhead_s_per_case",
               "papermill_overhead_s_per_case_4_workers", "papermill_compute_s_per_case", "vehicle_panel_update_s", "unrolled_speedup", "road_metrics_pass_speedup"):
