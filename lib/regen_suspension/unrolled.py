@@ -175,86 +175,75 @@ def located_source(nb: int, nw: int) -> str:
     L = []
     a = L.append
 
-    # one RK4 piece over [sa, sc] of the step: S._rk4_piece (piece_), and S._piece_modes with no mode held:
-    # tpiece_ checks every stage's modes against M (TRACK_HELD), lpiece_ against its first stage's (TRACK_LEARN)
-    for name, track in (("piece", None), ("tpiece", "held"), ("lpiece", "learn")):
-        a(jit)
-        extra = {None: "H, ", "held": "M, ", "learn": ""}[track]
-        a(f"def {name}_{S_}(X, UU, sa, sc, dt, {extra}P, geo, inv_m):")
-        a(f'    """:func:`~regen_suspension.integrator.{"_rk4_piece" if track is None else "_piece_modes"}`'
-          f'{"" if track is None else " (" + track + ")"}, {nb} body coordinate(s) on {nw} wheel(s)."""')
-        L += ctx + unpack
-        if track is None:
-            a(f"    {', '.join(hs)}, = H")
-        elif track == "held":
-            a(f"    {', '.join(f'mm{j}' for j in range(nw))}, = M")
-        a("    h = (sc - sa) * dt")
-        a("    sb = 0.5 * (sa + sc)")
-        _inputs(L, "    ", nw, ("sa", "sb", "sc"))
-        ts = [f"t{q}" for q in range(n)]
-        held = hs if track is None else ["HOLD_NONE"] * nw
-        stage = lambda nm, st, tag: _ev(L, 4, nm, st, [f"u{tag}_{j}" for j in range(nw)],  # noqa: E731
-                                        [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, held,
-                                        mode=f"md{nm}_" if track else None)
-        stage("a", xs, "a")
-        a("    hh = 0.5 * h")
-        L += [f"    t{q} = x{q} + hh * da{q}" for q in range(n)]
-        stage("b", ts, "b")
-        L += [f"    t{q} = x{q} + hh * db{q}" for q in range(n)]
-        stage("c", ts, "b")
-        L += [f"    t{q} = x{q} + h * dc{q}" for q in range(n)]
-        stage("e", ts, "c")
-        a("    h6 = h / 6.0")
-        ret = ("    return " + _tup([f"x{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})" for q in range(n)])
-               + ", not (ra == rb and ra == rc and ra == re)")
-        if track == "held":
-            ret += ", " + " and ".join(f"md{g}_{j} == mm{j}" for g in "abce" for j in range(nw))
-        elif track == "learn":
-            ret += ", " + " and ".join(f"md{g}_{j} == mda_{j}" for g in "bce" for j in range(nw))
-            ret += ", " + _tup([f"mda_{j}" for j in range(nw)])
-        a(ret)
-        a("\n")
+    # one RK4 piece over [sa, sc] of the step, S._rk4_piece, also telling what S._piece_modes tells: one function
+    # for the held and the free pieces (three had cost the full car's cold compile 8 s more, measured)
+    a(jit)
+    a(f"def piece_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m):")
+    a(f'    """:func:`~regen_suspension.integrator._rk4_piece`, {nb} body coordinate(s) on {nw} wheel(s): ``(state, '
+      'changed, same, modes)``: whether the regime changed across the stages, whether every stage\'s modes were '
+      'the first stage\'s, and those (:func:`~regen_suspension.integrator._piece_modes`)."""')
+    L += ctx + unpack
+    a(f"    {', '.join(hs)}, = H")
+    a("    h = (sc - sa) * dt")
+    a("    sb = 0.5 * (sa + sc)")
+    _inputs(L, "    ", nw, ("sa", "sb", "sc"))
+    ts = [f"t{q}" for q in range(n)]
+    stage = lambda nm, st, tag: _ev(L, 4, nm, st, [f"u{tag}_{j}" for j in range(nw)],  # noqa: E731
+                                    [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, hs, mode=f"md{nm}_")
+    stage("a", xs, "a")
+    a("    hh = 0.5 * h")
+    L += [f"    t{q} = x{q} + hh * da{q}" for q in range(n)]
+    stage("b", ts, "b")
+    L += [f"    t{q} = x{q} + hh * db{q}" for q in range(n)]
+    stage("c", ts, "b")
+    L += [f"    t{q} = x{q} + h * dc{q}" for q in range(n)]
+    stage("e", ts, "c")
+    a("    h6 = h / 6.0")
+    a("    return (" + _tup([f"x{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})" for q in range(n)])
+      + ", not (ra == rb and ra == rc and ra == re), "
+      + " and ".join(f"md{g}_{j} == mda_{j}" for g in "bce" for j in range(nw)) + ", "
+      + _tup([f"mda_{j}" for j in range(nw)]) + ")")
+    agrees = lambda m, M: " and ".join(f"{m}[{j}] == {M}[{j}]" for j in range(nw))  # noqa: E731
+    a("\n")
 
     # S._kinked_pieces: the piece, redone in SUBSTEPS pieces when its stages see a kink
     a(jit)
     a(f"def kinked_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m):")
     a('    """:func:`~regen_suspension.integrator._kinked_pieces` for this shape."""')
-    a(f"    Y, changed = piece_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m)")
+    a(f"    Y, changed, _s, _m = piece_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m)")
     a("    if not changed:")
     a("        return Y")
     a("    cur = X")
     a("    for m in range(S.SUBSTEPS):")
     a("        qa = sa + (sc - sa) * m / S.SUBSTEPS")
     a("        qc = sa + (sc - sa) * (m + 1.0) / S.SUBSTEPS")
-    a(f"        cur, _c = piece_{S_}(cur, UU, qa, qc, dt, H, P, geo, inv_m)")
+    a(f"        cur, _c, _s, _m = piece_{S_}(cur, UU, qa, qc, dt, H, P, geo, inv_m)")
     a("    return cur")
 
-    # S._tracked_pieces and S._tracked_kinked: the held refinements, run with no mode held where that is the same
-    a("\n")
+    # S._tracked_kinked, and S._tracked_pieces where the first piece is known (top): the held refinement, run with
+    # no mode held wherever its stages chose the held modes M (H: M held); ``(state, kept)``
     a(jit)
-    a(f"def tpieces_{S_}(X, UU, sa, sc, dt, M, H, P, geo, inv_m):")
-    a('    """:func:`~regen_suspension.integrator._tracked_pieces` for this shape: ``(state, kept)``."""')
+    a(f"def tracked_{S_}(X, UU, sa, sc, dt, M, H, top, P, geo, inv_m):")
+    a('    """:func:`~regen_suspension.integrator._tracked_kinked` for this shape, or, with ``top`` (the first piece '
+      'with no mode held seen to agree with M and to change regime), :func:`~regen_suspension.integrator.'
+      '_tracked_pieces`: ``(state, kept)``."""')
+    a("    if not top:")
+    a(f"        Y, changed, same, ma = piece_{S_}(X, UU, sa, sc, dt, {none}, P, geo, inv_m)")
+    a(f"        if not (same and {agrees('ma', 'M')}):")
+    a(f"            return kinked_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m), False")
+    a("        if not changed:")
+    a("            return Y, True")
     a("    cur = X")
     a("    kept = True")
     a("    for m in range(S.SUBSTEPS):")
     a("        qa = sa + (sc - sa) * m / S.SUBSTEPS")
     a("        qc = sa + (sc - sa) * (m + 1.0) / S.SUBSTEPS")
-    a(f"        y, _c, agree = tpiece_{S_}(cur, UU, qa, qc, dt, M, P, geo, inv_m)")
-    a("        if not agree:")
-    a(f"            y, _c = piece_{S_}(cur, UU, qa, qc, dt, H, P, geo, inv_m)")
+    a(f"        y, _c, same, ma = piece_{S_}(cur, UU, qa, qc, dt, {none}, P, geo, inv_m)")
+    a(f"        if not (same and {agrees('ma', 'M')}):")
+    a(f"            y, _c, _s, _m = piece_{S_}(cur, UU, qa, qc, dt, H, P, geo, inv_m)")
     a("            kept = False")
     a("        cur = y")
     a("    return cur, kept")
-    a("\n")
-    a(jit)
-    a(f"def tkinked_{S_}(X, UU, sa, sc, dt, M, H, P, geo, inv_m):")
-    a('    """:func:`~regen_suspension.integrator._tracked_kinked` for this shape: ``(state, kept)``."""')
-    a(f"    Y, changed, agree = tpiece_{S_}(X, UU, sa, sc, dt, M, P, geo, inv_m)")
-    a("    if not agree:")
-    a(f"        return kinked_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m), False")
-    a("    if changed:")
-    a(f"        return tpieces_{S_}(X, UU, sa, sc, dt, M, H, P, geo, inv_m)")
-    a("    return Y, True")
 
     # S._modes_at: every wheel's circuit mode, none held
     a("\n")
@@ -333,9 +322,9 @@ def located_source(nb: int, nw: int) -> str:
     a(f"        M = {_tup(ms)}")
     a(f"        H = {held}")
     a("        if _k > 0:")
-    a(f"            y, kept = tkinked_{S_}(x, UU, s, sc, dt, M, H, P, geo, inv_m)")
+    a(f"            y, kept = tracked_{S_}(x, UU, s, sc, dt, M, H, False, P, geo, inv_m)")
     a("        elif agree0:  # the held piece is the one located_ ran, whose stages changed regime: its pieces")
-    a(f"            y, kept = tpieces_{S_}(x, UU, s, sc, dt, M, H, P, geo, inv_m)")
+    a(f"            y, kept = tracked_{S_}(x, UU, s, sc, dt, M, H, True, P, geo, inv_m)")
     a("        else:")
     a(f"            y = kinked_{S_}(x, UU, s, sc, dt, H, P, geo, inv_m)")
     a("            kept = False")
@@ -378,7 +367,7 @@ def located_source(nb: int, nw: int) -> str:
     a("    for m in range(S.SUBSTEPS):")
     a("        sa = m / S.SUBSTEPS")
     a("        sc = (m + 1.0) / S.SUBSTEPS")
-    a(f"        y, changed, agree, M = lpiece_{S_}(cur, UU, sa, sc, dt, P, geo, inv_m)")
+    a(f"        y, changed, agree, M = piece_{S_}(cur, UU, sa, sc, dt, {none}, P, geo, inv_m)")
     a("        if changed:")
     a(f"            y = locate_in_{S_}(cur, UU, sa, sc, dt, M, agree, P, geo, inv_m)")
     a("        cur = y")
