@@ -96,12 +96,9 @@ WS_MODES = 12  # _modes_at
 WS_CROSS = 13  # _crossing
 WS_LOC = 14  # _locate_in (7 rows)
 WS_STEP = 21  # _located (3 rows)
-WS_TRACK = 24  # _tracked_pieces
-WS_ROWS = 25
-# what a piece checks of its stages' circuit modes (:func:`_piece_modes`)
-TRACK_NONE = 0  # nothing
-TRACK_LEARN = 1  # every stage's modes those of the first stage, which it writes into ``modes``
-TRACK_HELD = 2  # every stage's modes ``modes``
+WS_TRACK = 24  # _tracked_pieces, _tracked_kinked (2 rows)
+WS_FIRST = 26  # _rk4_piece: the first stage's modes (:func:`_piece_modes`)
+WS_ROWS = 27
 
 
 # The helpers below allocate nothing and are compiled without reference counting (``_nrt=False``, as the physics:
@@ -134,28 +131,36 @@ def _rk4_piece(x, uu, sa, sc, dt, mdl, out, ws):
     Writes the new state into ``out``; returns whether the regime changed across the stages.
     ``ws`` is the case's workspace (:func:`_workspace`).
     """
-    return _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, ws[0][WS_UA][:0], TRACK_NONE)[0]
+    return _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, ws[0][WS_FIRST][: uu.shape[1]])[0]
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
-def _agrees(aux, modes, track):
-    """Whether every wheel's circuit mode in ``aux`` is ``modes[j]`` (always, for TRACK_NONE)."""
-    if track != TRACK_NONE:
-        for j in range(modes.size):
-            if aux[j, 4] != modes[j]:
-                return False
+def _agrees(aux, modes):
+    """Whether every wheel's circuit mode in ``aux`` is ``modes[j]``."""
+    for j in range(modes.size):
+        if aux[j, 4] != modes[j]:
+            return False
     return True
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
-def _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, modes, track):
-    """:func:`_rk4_piece`, returning ``(changed, agree)``: whether the regime changed across the stages,
-    and whether every stage's every wheel was in mode ``modes[j]`` (``track``: TRACK_HELD; TRACK_LEARN
-    first writes the first stage's modes into ``modes``; TRACK_NONE checks nothing).
+def _same(a, b):
+    """Whether two wheels' mode rows are equal."""
+    for j in range(a.size):
+        if a[j] != b[j]:
+            return False
+    return True
 
-    Where no mode is held and the stages agree, the piece is, to the bit, the piece with ``modes`` held:
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, first):
+    """:func:`_rk4_piece`, returning ``(changed, same)``: whether the regime changed across the stages, and
+    whether every stage's every wheel was in the first stage's mode, which it writes into ``first``.
+
+    Where no mode is held and every stage was in modes M, the piece is, to the bit, the piece with M held:
     the controller then computes the force of the mode it would have chosen
-    (:func:`~regen_suspension.circuit.controller_setting`), and the regimes are the same.
+    (:func:`~regen_suspension.circuit.controller_setting`), and the regimes are the same. (No flag says what
+    to check: a literal flag compiled this piece once for each of its values, 12 s more cold compile.)
     """
     n = x.size
     nw = uu.shape[1]
@@ -169,23 +174,22 @@ def _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, modes, track):
     _interp(uu, sc, uc, wc)
     ka, kb, kc, ke, t = rows[WS_K][:n], rows[WS_K + 1][:n], rows[WS_K + 2][:n], rows[WS_K + 3][:n], rows[WS_K + 4][:n]
     ra = _ev(x, ua, wa, mdl, ka, aux)
-    if track == TRACK_LEARN:
-        for j in range(modes.size):
-            modes[j] = aux[j, 4]
-    agree = _agrees(aux, modes, track)
+    for j in range(first.size):
+        first[j] = aux[j, 4]
+    agree = True
     hh = 0.5 * h
     for q in range(n):
         t[q] = x[q] + hh * ka[q]
     rb = _ev(t, ub, wb, mdl, kb, aux)
-    agree = agree and _agrees(aux, modes, track)
+    agree = agree and _agrees(aux, first)
     for q in range(n):
         t[q] = x[q] + hh * kb[q]
     rc = _ev(t, ub, wb, mdl, kc, aux)
-    agree = agree and _agrees(aux, modes, track)
+    agree = agree and _agrees(aux, first)
     for q in range(n):
         t[q] = x[q] + h * kc[q]
     rd = _ev(t, uc, wc, mdl, ke, aux)
-    agree = agree and _agrees(aux, modes, track)
+    agree = agree and _agrees(aux, first)
     h6 = h / 6.0
     for q in range(n):
         out[q] = x[q] + h6 * (ka[q] + 2.0 * kb[q] + 2.0 * kc[q] + ke[q])
@@ -242,12 +246,13 @@ def _tracked_pieces(x, uu, sa, sc, dt, mdl, out, ws, modes):
     with the modes held. Where every piece was kept, the result is also :func:`_pieces` with no mode held.
     """
     cur = ws[0][WS_TRACK][: x.size]
+    first = ws[0][WS_TRACK + 1][: modes.size]
     _copy(cur, x)
     kept = True
     for m in range(SUBSTEPS):
         qa = sa + (sc - sa) * m / SUBSTEPS
         qc = sa + (sc - sa) * (m + 1.0) / SUBSTEPS
-        if not _piece_modes(cur, uu, qa, qc, dt, mdl, out, ws, modes, TRACK_HELD)[1]:
+        if not (_piece_modes(cur, uu, qa, qc, dt, mdl, out, ws, first)[1] and _same(first, modes)):
             _held(mdl[4], modes)
             _rk4_piece(cur, uu, qa, qc, dt, mdl, out, ws)
             _release(mdl[4])
@@ -263,8 +268,9 @@ def _tracked_kinked(x, uu, sa, sc, dt, mdl, out, ws, modes):
     As :func:`_tracked_pieces`: run with no mode held (the hold must be released) wherever the stages
     chose ``modes``; the whole held refinement where the first piece's did not.
     """
-    changed, agree = _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, modes, TRACK_HELD)
-    if not agree:
+    first = ws[0][WS_TRACK + 1][: modes.size]
+    changed, same = _piece_modes(x, uu, sa, sc, dt, mdl, out, ws, first)
+    if not (same and _same(first, modes)):
         _held(mdl[4], modes)
         _kinked_pieces(x, uu, sa, sc, dt, mdl, out, ws)
         _release(mdl[4])
@@ -465,7 +471,7 @@ def _located(x, uu, dt, mdl, out, ws):
         sa = m / SUBSTEPS
         sc = (m + 1.0) / SUBSTEPS
         _release(mdl[4])
-        changed, agree = _piece_modes(cur, uu, sa, sc, dt, mdl, y, ws, modes, TRACK_LEARN)
+        changed, agree = _piece_modes(cur, uu, sa, sc, dt, mdl, y, ws, modes)
         if changed:
             _locate_in(cur, uu, sa, sc, dt, mdl, modes, agree, y, ws)
         _copy(cur, y)

@@ -56,6 +56,7 @@ HOLD_NONE = np.int64(L.FORCE_NONE)  # one integer type for every hold, so each f
 HOLD_SHUNT = np.int64(L.FORCE_SHUNT)
 HOLD_CHARGING = np.int64(L.FORCE_CHARGING)
 WHEEL = tuple(np.int64(j) for j in range({max(nw for _, nw in SHAPES)}))  # a wheel as int64, not a literal: one compile
+TOP, NOT_TOP = np.bool_(True), np.bool_(False)  # tracked_'s flag, a boolean, not a literal: one compile
 '''
 
 
@@ -322,9 +323,9 @@ def located_source(nb: int, nw: int) -> str:
     a(f"        M = {_tup(ms)}")
     a(f"        H = {held}")
     a("        if _k > 0:")
-    a(f"            y, kept = tracked_{S_}(x, UU, s, sc, dt, M, H, False, P, geo, inv_m)")
+    a(f"            y, kept = tracked_{S_}(x, UU, s, sc, dt, M, H, NOT_TOP, P, geo, inv_m)")
     a("        elif agree0:  # the held piece is the one located_ ran, whose stages changed regime: its pieces")
-    a(f"            y, kept = tracked_{S_}(x, UU, s, sc, dt, M, H, True, P, geo, inv_m)")
+    a(f"            y, kept = tracked_{S_}(x, UU, s, sc, dt, M, H, TOP, P, geo, inv_m)")
     a("        else:")
     a(f"            y = kinked_{S_}(x, UU, s, sc, dt, H, P, geo, inv_m)")
     a("            kept = False")
