@@ -55,10 +55,18 @@ def _compile_all() -> dict:
 JIT = _compile_all()
 
 #: ``wheel_terms`` once more, inlined where it is called (numba's ``inline="always"``): what the four stages of
-#: the quarter car's unrolled plain step call (:mod:`regen_suspension.unrolled`); the refinements keep the call.
-#: On the fixed-Re library grid the integration took 0.48-0.50 s against 0.53-0.56 s (three alternating runs),
-#: the same results to the bit, for about 1 s more of cold compile. In the full car's kernel it gained less
-#: (a road case 0.097-0.106 s against 0.105-0.113 s) for 4 s more of compile at every edit of the physics, so
-#: the half and full car keep the call. Inlining its callees too (``damper_force``) made the library's
-#: integration slower (0.61 s against 0.49 s).
+#: the quarter car's unrolled plain step and of its RK4 piece (``piece_1_1``, every refinement's piece) call
+#: (:mod:`regen_suspension.unrolled`).
+#:
+#: * The plain step: on the fixed-Re library grid the integration took 0.48-0.50 s against 0.53-0.56 s (three
+#:   alternating runs), the same results to the bit, for about 1 s more of cold compile. In the full car's kernel
+#:   it gained less (a road case 0.097-0.106 s against 0.105-0.113 s) for 4 s more of compile at every edit of the
+#:   physics, so the half and full car keep the call. Inlining its callees too (``damper_force``) made the
+#:   library's integration slower (0.61 s against 0.49 s).
+#: * The piece: the library grid's loop went from 3.20 to 2.97 times the time of its reduction (``feed``, which it
+#:   does not touch; medians of four alternating one-thread runs), and one of its cases (40 km/h, 194 ohm, its
+#:   located switches 44 % of its time) from 177 to 145 ns a step (medians of four alternating runs). It costs no
+#:   cold compile, because the loop's kinked step now calls the piece instead of holding four pieces' sixteen
+#:   calls of its own: the three shapes compile in 42.0-46.3 s against 45.9-52.8 s, the full car in 12.9-18.2 s
+#:   against 17.9-23.7 s (three alternating runs in fresh compiled folders).
 JIT_INLINE = {"wheel_terms": _twin(model, "wheel_terms", JIT, inline="always")}

@@ -6,11 +6,11 @@ the library sweep, and 1.24 times on a full-car road case (``make bench``, key `
 2026-12-24, once neither counted array references: :data:`regen_suspension._twins.NO_REFCOUNT`;
 before, 3.4, 4.2 and 1.7). The same loop
 written with one scalar per state entry and per wheel input keeps everything in registers, and the
-quarter car's plain step inlines the wheel's physics in its four stages
+quarter car's plain step and its RK4 piece (``piece_1_1``) inline the wheel's physics in their four stages
 (:data:`regen_suspension._twins.JIT_INLINE`). This
 module emits that loop for each shape (body coordinates, wheels) of :data:`SHAPES`, with the very
 operations, in the very order, of the generic kernel, so the results are bit-identical (tested). A
-step across a kink is redone in the loop itself, as SUBSTEPS scalar RK4 pieces
+step across a kink is redone as SUBSTEPS calls of the shape's RK4 piece
 (:func:`~regen_suspension.integrator._pieces`), where no wheel's force can jump; where one can, the
 step goes to the shape's located refinement (:func:`located_source`: the generic
 :func:`~regen_suspension.integrator._located` with the state in scalars: a fixed-Re case on the
@@ -111,44 +111,6 @@ def _inputs(lines, pad, nw, fractions):
                              f"* {x}1_{j} + 2.0 * {sv} * ({sv} - 0.5) * {x}2_{j}")
 
 
-def _pieces(lines, ind, n, nb, nw):
-    """Lines of :func:`~regen_suspension.simulation._pieces` over the whole step, one scalar per entry.
-
-    A step whose stages saw a kink (and no force that can jump) is redone in SUBSTEPS RK4 pieces,
-    the road input interpolated quadratically (:func:`~regen_suspension.simulation._quad`), with
-    the generic refinement's operations in its order (bit-identical, tested).
-    """
-    pad = " " * ind
-    a = lines.append
-    for q in range(n):
-        a(f"{pad}c{q} = s{q}")
-    a(f"{pad}for m in range(S.SUBSTEPS):")
-    p2 = pad + "    "
-    a(f"{p2}qa = 0.0 + (1.0 - 0.0) * m / S.SUBSTEPS")
-    a(f"{p2}qc = 0.0 + (1.0 - 0.0) * (m + 1.0) / S.SUBSTEPS")
-    a(f"{p2}hp = (qc - qa) * dt")
-    a(f"{p2}qb = 0.5 * (qa + qc)")
-    _inputs(lines, p2, nw, ("qa", "qb", "qc"))
-    cs = [f"c{q}" for q in range(n)]
-    ts = [f"t{q}" for q in range(n)]
-    _ev(lines, ind + 4, "pa", cs, [f"ua_{j}" for j in range(nw)], [f"wa_{j}" for j in range(nw)], nb, nw, False)
-    a(f"{p2}hh = 0.5 * hp")
-    for q in range(n):
-        a(f"{p2}t{q} = c{q} + hh * dpa{q}")
-    _ev(lines, ind + 4, "pb", ts, [f"ub_{j}" for j in range(nw)], [f"wb_{j}" for j in range(nw)], nb, nw, False)
-    for q in range(n):
-        a(f"{p2}t{q} = c{q} + hh * dpb{q}")
-    _ev(lines, ind + 4, "pc", ts, [f"ub_{j}" for j in range(nw)], [f"wb_{j}" for j in range(nw)], nb, nw, False)
-    for q in range(n):
-        a(f"{p2}t{q} = c{q} + hp * dpc{q}")
-    _ev(lines, ind + 4, "pe", ts, [f"uc_{j}" for j in range(nw)], [f"wc_{j}" for j in range(nw)], nb, nw, False)
-    a(f"{p2}h6p = hp / 6.0")
-    for q in range(n):
-        a(f"{p2}c{q} = c{q} + h6p * (dpa{q} + 2.0 * dpb{q} + 2.0 * dpc{q} + dpe{q})")
-    for q in range(n):
-        a(f"{pad}s{q} = c{q}")
-
-
 def _tup(names) -> str:
     """A tuple expression of ``names`` (a one-tuple keeps its comma)."""
     return "(" + ", ".join(names) + ("," if len(names) == 1 else "") + ")"
@@ -189,8 +151,9 @@ def located_source(nb: int, nw: int) -> str:
     a("    sb = 0.5 * (sa + sc)")
     _inputs(L, "    ", nw, ("sa", "sb", "sc"))
     ts = [f"t{q}" for q in range(n)]
+    hot = "_wheel_terms_inline" if nw == 1 else "_wheel_terms"  # as the plain step's (see _twins.JIT_INLINE)
     stage = lambda nm, st, tag: _ev(L, 4, nm, st, [f"u{tag}_{j}" for j in range(nw)],  # noqa: E731
-                                    [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, hs, mode=f"md{nm}_")
+                                    [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, hs, fn=hot, mode=f"md{nm}_")
     stage("a", xs, "a")
     a("    hh = 0.5 * h")
     L += [f"    t{q} = x{q} + hh * da{q}" for q in range(n)]
@@ -455,8 +418,15 @@ def kernel_source(nb: int, nw: int) -> str:
     a("        if ra == rb and ra == rc and ra == re:")
     for q in range(n):
         a(f"            s{q} = s{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})")
-    a("        elif not jumps:")
-    _pieces(L, 12, n, nb, nw)
+    a("        elif not jumps:  # the step again in SUBSTEPS pieces (piece_<shape>, its wheels as the plain step's)")
+    uu = [f"{x}{i}_{j}" for j in range(nw) for i in range(3) for x in ("u", "w")]
+    a(f"            cur = {_tup(s)}")
+    a(f"            UU = {_tup(uu)}")
+    a("            for m in range(S.SUBSTEPS):")
+    a("                qa = 0.0 + (1.0 - 0.0) * m / S.SUBSTEPS")
+    a("                qc = 0.0 + (1.0 - 0.0) * (m + 1.0) / S.SUBSTEPS")
+    a(f"                cur, _c, _s, _m = piece_{nb}_{nw}(cur, UU, qa, qc, dt, {_tup(['HOLD_NONE'] * nw)}, P, geo, inv_m)")
+    a(f"            {', '.join(s)}, = cur")
     a("        else:  # a mode switch can make the force jump: each switch located")
     uu = [f"{x}{i}_{j}" for j in range(nw) for i in range(3) for x in ("u", "w")]
     a(f"            {', '.join(s)}, = located_{nb}_{nw}({_tup(s)}, {_tup(uu)}, dt, P, geo, inv_m)")
