@@ -89,7 +89,9 @@ unrolled_speedup, unrolled_speedup_detail
     unrolled loop's, on the same prepared cases in this process (bit-identical results), for three
     user-facing figures: a slider's road case (60 s of the city road at 50 km/h, quarter car), a
     full-car road case (the same, four wheels) and the library sweep's 64 cases; integration only.
-    The smallest of the three is ``unrolled_speedup``; the code generation stays while it is above 1.5.
+    Each is the median of five ratios, each of the two loops run one after the other
+    (``unrolled_speedup_pairs``: the seconds of each pair, unrolled first). The smallest of the three is
+    ``unrolled_speedup``; the code generation stays while it is above 1.5.
     Since the physics counts no array references (:data:`regen_suspension._twins.NO_REFCOUNT`) the
     full car's figure is below that (1.24-1.38 on 2026-12-24; the quarter car's 2.3-3.7).
 warmup_s
@@ -161,6 +163,25 @@ def _median_time(fn, reps=3):
         fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times)
+
+
+def _paired_times(first, second, pairs=5) -> list[list[float]]:
+    """``[[seconds of first, seconds of second], ...]``: the two timed one after the other, ``pairs`` times.
+
+    A ratio of two figures is taken within each pair: the machine's speed drifts by tens of % within a
+    minute, more than such a ratio is asked to tell. The full car's ``unrolled_speedup``, three runs of one
+    loop and then three of the other, once came out at 0.80; five pairs of the same code, straight after,
+    gave ratios of 1.00-1.33, median 1.27.
+    """
+    out = []
+    for _ in range(pairs):
+        t = time.perf_counter()
+        first()
+        a = time.perf_counter() - t
+        t = time.perf_counter()
+        second()
+        out.append([a, time.perf_counter() - t])
+    return out
 
 
 def _reference_metrics(freq_hz, method, **tol):
@@ -331,15 +352,14 @@ def _unrolled_keys() -> dict:
         "full_car_road_case": [prepare_case(city, regenerative(), 50.0, 60.0, vehicle=vehicles.thesis_car("full"))],
         "library_sweep": [sweeps.point_case(p) for p in sweeps.grid_points(LIBRARY_GRID)],
     }
-    detail = {}
+    detail, pairs = {}, {}
     for name, cases in figures.items():
-        times = {}
-        for generic in (False, True):
-            run = lambda g=generic: [None for _ in run_cases(cases, generic=g)]  # noqa: E731
-            run()  # compiled or loaded
-            times[generic] = _median_time(run)
-        detail[name] = times[True] / times[False]
-    return {"unrolled_speedup": min(detail.values()), "unrolled_speedup_detail": detail}
+        run = {g: (lambda g=g: [None for _ in run_cases(cases, generic=g)]) for g in (False, True)}
+        run[False]()  # compiled or loaded
+        run[True]()
+        pairs[name] = _paired_times(run[False], run[True])
+        detail[name] = statistics.median(b / a for a, b in pairs[name])
+    return {"unrolled_speedup": min(detail.values()), "unrolled_speedup_detail": detail, "unrolled_speedup_pairs": pairs}
 
 
 def run_benchmark() -> dict:
@@ -394,19 +414,12 @@ def run_benchmark() -> dict:
 
     switched = D.regenerative("discontinuous_asymmetric", "voltage_switched")
     rs.sine_sweep(SINE_FREQS[:4], 0.01, switched)
-    # the two sweeps in turn, each ratio from one pair: the machine's speed drifts by tens of % within a
-    # minute, more than the ratio is asked to tell (the sine sweep alone was timed a minute earlier)
-    pairs = []
-    for _ in range(5):
-        t = time.perf_counter()
-        rs.sine_sweep(SINE_FREQS, 0.01, D.regenerative())
-        t_feasible = time.perf_counter() - t
-        t = time.perf_counter()
-        rs.sine_sweep(SINE_FREQS, 0.01, switched)
-        pairs.append((t_feasible, time.perf_counter() - t))
+    # the two sweeps in turn, each ratio from one pair (the sine sweep alone was timed a minute earlier)
+    pairs = _paired_times(lambda: rs.sine_sweep(SINE_FREQS, 0.01, D.regenerative()),
+                          lambda: rs.sine_sweep(SINE_FREQS, 0.01, switched))
     out["switched_sweep_s"] = statistics.median(b for _, b in pairs)
     out["switched_over_feasible"] = statistics.median(b / a for a, b in pairs)
-    out["switched_over_feasible_pairs"] = [[a, b] for a, b in pairs]
+    out["switched_over_feasible_pairs"] = pairs
     one = rs.SineRoad(0.01, 1.0)
     out["switched_peak_trans_default"] = float(rs.simulate(one, switched, None, 20.0).metrics()["acc_trans"])
     out["switched_peak_trans_fine"] = float(rs.simulate(one, switched, None, 20.0, dt_s=1e-4).metrics()["acc_trans"])
