@@ -111,6 +111,16 @@ def _inputs(lines, pad, nw, fractions):
                              f"* {x}1_{j} + 2.0 * {sv} * ({sv} - 0.5) * {x}2_{j}")
 
 
+def _hot(nw: int) -> str:
+    """The wheel function a shape's plain step and RK4 piece call: the quarter car's inlined (``_twins.JIT_INLINE``)."""
+    return "_wheel_terms_inline" if nw == 1 else "_wheel_terms"
+
+
+def _step_inputs(nw: int) -> list[str]:
+    """The names of every wheel's road inputs over the step (``u0_j, w0_j, u1_j, ..``), in ``UU``'s order."""
+    return [f"{x}{i}_{j}" for j in range(nw) for i in range(3) for x in ("u", "w")]
+
+
 def _tup(names) -> str:
     """A tuple expression of ``names`` (a one-tuple keeps its comma)."""
     return "(" + ", ".join(names) + ("," if len(names) == 1 else "") + ")"
@@ -127,7 +137,7 @@ def located_source(nb: int, nw: int) -> str:
     n = 2 * nb + 3 * nw
     S_ = f"{nb}_{nw}"
     xs = [f"x{q}" for q in range(n)]
-    uu = [f"{x}{i}_{j}" for j in range(nw) for i in range(3) for x in ("u", "w")]
+    uu = _step_inputs(nw)
     hs = [f"hd{j}" for j in range(nw)]
     ctx = [f"    p{j} = P[{j}]" for j in range(nw)]
     ctx += [f"    g{j}_{k} = geo[{j}, {k}]" for j in range(nw) for k in range(nb)]
@@ -151,9 +161,8 @@ def located_source(nb: int, nw: int) -> str:
     a("    sb = 0.5 * (sa + sc)")
     _inputs(L, "    ", nw, ("sa", "sb", "sc"))
     ts = [f"t{q}" for q in range(n)]
-    hot = "_wheel_terms_inline" if nw == 1 else "_wheel_terms"  # as the plain step's (see _twins.JIT_INLINE)
     stage = lambda nm, st, tag: _ev(L, 4, nm, st, [f"u{tag}_{j}" for j in range(nw)],  # noqa: E731
-                                    [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, hs, fn=hot, mode=f"md{nm}_")
+                                    [f"w{tag}_{j}" for j in range(nw)], nb, nw, False, hs, fn=_hot(nw), mode=f"md{nm}_")
     stage("a", xs, "a")
     a("    hh = 0.5 * h")
     L += [f"    t{q} = x{q} + hh * da{q}" for q in range(n)]
@@ -170,7 +179,8 @@ def located_source(nb: int, nw: int) -> str:
     agrees = lambda m, M: " and ".join(f"{m}[{j}] == {M}[{j}]" for j in range(nw))  # noqa: E731
     a("\n")
 
-    # S._kinked_pieces: the piece, redone in SUBSTEPS pieces when its stages see a kink
+    # S._kinked_pieces: the piece, redone in SUBSTEPS pieces when its stages see a kink (S._pieces, its loop here: a
+    # function of its own costs each caller a linked copy of the piece, 3-4 s more of the full car's cold compile)
     a(jit)
     a(f"def kinked_{S_}(X, UU, sa, sc, dt, H, P, geo, inv_m):")
     a('    """:func:`~regen_suspension.integrator._kinked_pieces` for this shape."""')
@@ -389,7 +399,7 @@ def kernel_source(nb: int, nw: int) -> str:
         a(f"            b = {j} * ns + jj")
         a(f"            u0_{j}, w0_{j}, u1_{j} = xo[b], vo[b], xo[b + 1]")
         a(f"            w1_{j}, u2_{j}, w2_{j} = vo[b + 1], xo[b + 2], vo[b + 2]")
-    hot = "_wheel_terms_inline" if nw == 1 else "_wheel_terms"  # the quarter car's (see _twins.JIT_INLINE)
+    hot = _hot(nw)
     _ev(L, 8, "a", s, [f"u0_{j}" for j in range(nw)], [f"w0_{j}" for j in range(nw)], nb, nw, True, fn=hot)
     a("        m = n_ - rec_start")
     a("        if m >= 0 and m % stride == 0:")
@@ -418,18 +428,17 @@ def kernel_source(nb: int, nw: int) -> str:
     a("        if ra == rb and ra == rc and ra == re:")
     for q in range(n):
         a(f"            s{q} = s{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})")
-    a("        elif not jumps:  # the step again in SUBSTEPS pieces (piece_<shape>, its wheels as the plain step's)")
-    uu = [f"{x}{i}_{j}" for j in range(nw) for i in range(3) for x in ("u", "w")]
+    uu = _tup(_step_inputs(nw))
+    a("        elif not jumps:  # the step again in SUBSTEPS pieces, no mode held")
     a(f"            cur = {_tup(s)}")
-    a(f"            UU = {_tup(uu)}")
-    a("            for m in range(S.SUBSTEPS):")
+    a(f"            UU = {uu}")
+    a("            for m in range(S.SUBSTEPS):  # S._pieces over the whole step: its fractions with sa = 0, sc = 1")
     a("                qa = 0.0 + (1.0 - 0.0) * m / S.SUBSTEPS")
     a("                qc = 0.0 + (1.0 - 0.0) * (m + 1.0) / S.SUBSTEPS")
     a(f"                cur, _c, _s, _m = piece_{nb}_{nw}(cur, UU, qa, qc, dt, {_tup(['HOLD_NONE'] * nw)}, P, geo, inv_m)")
     a(f"            {', '.join(s)}, = cur")
     a("        else:  # a mode switch can make the force jump: each switch located")
-    uu = [f"{x}{i}_{j}" for j in range(nw) for i in range(3) for x in ("u", "w")]
-    a(f"            {', '.join(s)}, = located_{nb}_{nw}({_tup(s)}, {_tup(uu)}, dt, P, geo, inv_m)")
+    a(f"            {', '.join(s)}, = located_{nb}_{nw}({_tup(s)}, {uu}, dt, P, geo, inv_m)")
     body = " and ".join(f"abs(s{q}) < S.DIVERGENCE_BOUND" for q in range(2 * nb))
     a(f"        if not ({body}):  # body coordinates and rates; also catches NaN")
     a("            return n_ + 1")
