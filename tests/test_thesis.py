@@ -161,6 +161,9 @@ def test_stored_calibration_is_a_converged_optimum():
     # targets) is far above the optimiser's own tolerance (ftol 1e-8 of the cost)
     prof = stored["break_profile"]
     assert len(prof) >= 5 and min(r["rms_log_misfit"] for r in prof) >= opt["rms_log_misfit"] - 1e-4
+    # every profile point converged: a point stopped at its step limit gives only an upper bound of its misfit
+    assert all(r["converged"] and r["status"] in (1, 2, 3, 4) for r in prof), [r["break_cpm"] for r in prof
+                                                                               if not r["converged"]]
     for p, (lo, hi) in opt["bounds"].items():
         assert [lo, hi] == [calibration.BOUNDS[0][calibration.PARAMS.index(p)],
                             calibration.BOUNDS[1][calibration.PARAMS.index(p)]] and p in opt["bounds_why"]

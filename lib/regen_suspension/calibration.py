@@ -343,7 +343,9 @@ def identifiability(theta, per_seed: np.ndarray, seeds=ENSEMBLE_SEEDS, step: flo
 
 
 BREAK_GRID_CPM = (0.05, 0.17, 0.4, 0.8, 2.0)  #: n_b of the break profile, cycles/m
-PROFILE_NFEV = 15  # steps allowed at each profile point (its status is stored with it)
+#: steps allowed at each profile point (its status is stored with it): with 15 the point at 0.4 cycles/m stopped at
+#: the limit; with 40 (the search's own) it converges in 24, its misfit 4e-7 below where it had stopped
+PROFILE_NFEV = MAX_NFEV
 
 
 def break_profile(theta, grid_cpm=BREAK_GRID_CPM, seeds=ENSEMBLE_SEEDS, verbose=False) -> list:
