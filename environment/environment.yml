@@ -17,6 +17,7 @@ dependencies:
   - nbconvert=7.18.0
   - papermill=2.7.0
   - nbval=0.11.0
+  - jsonschema=4.24.1  # see requirements.txt
   - pytest=9.2.0
   - pyyaml=6.0.4
   - dask=2026.11.0

@@ -13,10 +13,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-# jsonschema (under nbformat) imports rfc3987_syntax when it is installed, only to offer the "iri"
-# format check, which no notebook schema uses; building its grammar takes about 2 s of every case.
-sys.modules.setdefault("rfc3987_syntax", None)
-
 EXIT_KERNEL_START = 75
 KERNEL_START_ERRORS = ("Kernel didn't respond", "Kernel died before replying", "Address already in use",
                        "Kernel failed to start", "Failed to start kernel")
