@@ -246,3 +246,51 @@ def test_the_windows_first_record_is_the_recorded_runs(rec_start, stride, dt_s):
                    float(t[-1] - t[0]), float(t[-1] - t[0]) + 1.0, 123.0 * stride * dt_s, 1e9]:
         want = int(np.searchsorted(t, t[0] + settle - 0.25 * dt_s))
         assert streamed._skip(case, settle) == want, (settle, want)
+
+
+def _bits(a, b) -> bool:
+    """Two metric Series equal to the bit, index and order included (NaN where the other has NaN)."""
+    return list(a.index) == list(b.index) and all(x == y or (x != x and y != y) for x, y in zip(a.to_numpy(),
+                                                                                                  b.to_numpy()))
+
+
+def test_a_quarter_car_with_its_window_kept_has_every_recorded_metric_to_the_bit():
+    """spectral_wk=True: the window's body acceleration is kept and weighted as the recorded run's is, so the
+    Wk RMS joins every other metric in being the recorded run's to the bit, on every quarter-car case of the
+    estimators' own test (each damper and policy, both circuits, the clamp, no charging) and a stride of 2
+    whose window starts inside a round. A half or full car keeps nothing (its seat is weighted recursively)."""
+    labels = [lab for lab, _ in CASES + EXTRA]
+    cases = [_prepare(kw) for _, kw in CASES + EXTRA]
+    quarter = [q for q, c in enumerate(cases) if streamed._keeps_acc(c)]
+    assert len(quarter) >= 8 and len(quarter) < len(cases)  # the vehicles of CASES are left to the recursive filter
+    for energy in (True, False):
+        got = streamed.run_metrics([cases[q] for q in quarter], energy=energy, spectral_wk=True)
+        for q, g, run in zip(quarter, got, S.run_all([cases[q] for q in quarter])):
+            assert not isinstance(g, Exception), (labels[q], g)
+            assert _bits(g, run.metrics(energy=energy)), (labels[q], energy, g, run.metrics(energy=energy))
+    # the recursive filter's Wk, which the default keeps, is not the spectral one: the kept window is what changed it
+    default = streamed.run_metrics([cases[quarter[0]]])[0]
+    assert default["wk_rms_acc_mps2"] != got[0]["wk_rms_acc_mps2"]
+
+
+def test_a_speed_sweep_is_its_recorded_runs_to_the_bit_its_failures_included():
+    """speed_sweep reduces its quarter cars as they run (sweeps.road_table): the frame (columns, rows, error
+    messages) is the one run_many gives from the recorded runs, and the warning names the failed case."""
+    road = rs.city_road(length_m=200.0)
+    dampers = ["conventional", rs.fixed_re(40.0), rs.regenerative("continuous_symmetric", "voltage_switched")]
+    got = rs.speed_sweep([40.0, 70.0], road, dampers)
+    cases = [S.prepare_case(road, rs.dampers.as_damper(d), s, record_dt_s=1e-3) for s in (40.0, 70.0) for d in dampers]
+    want = S.run_many(cases, lambda run: M.road_metrics(run, 2.0))
+    order = [3 * j + k for k in range(3) for j in range(2)]  # the sweep's rows: damper, then speed
+    assert got.reset_index(drop=True).equals(want.iloc[order].reset_index(drop=True))
+    # at 50 km/h the 200 m last 14.4 s: a window from 14.39 s is too short; at 20 km/h (36 s) it is not. The
+    # failed row keeps the recorded path's message, and the warning points at the sweep's caller
+    with pytest.warns(RuntimeWarning, match="1 of 2 cases failed: .*too short for settle_s = 14.39") as w:
+        mixed = rs.speed_sweep([20.0, 50.0], road, "continuous_asymmetric", settle_s=14.39)
+    assert w[0].filename == __file__
+    cases = [S.prepare_case(road, rs.dampers.as_damper("continuous_asymmetric"), s, record_dt_s=1e-3)
+             for s in (20.0, 50.0)]
+    with pytest.warns(RuntimeWarning):
+        want = S.run_many(cases, lambda run: M.road_metrics(run, 14.39))
+    assert mixed.reset_index(drop=True).equals(want)
+    assert mixed["error"].iloc[0] == "" and mixed["error"].iloc[1].startswith("case 'continuous_asymmetric on ")

@@ -56,6 +56,14 @@ def test_a_bad_point_keeps_its_row_and_the_others_run():
     assert "re_ohm" in df.loc[1, "error"] and "-5" in df.loc[1, "error"] and np.isnan(df.loc[1, "rms_acc_mps2"])
 
 
+def test_a_speed_sweep_of_a_half_or_full_car_is_refused_by_name():
+    # its run has no quarter car's channels: it had failed every case with "metrics failed: 'as_mps2'"
+    for kind in ("half", "full"):
+        with pytest.raises(ParameterError, match=f"vehicle = a {kind} car: speed_sweep runs the quarter car.*grid_sweep"):
+            rs.speed_sweep([40.0], rs.city_road(length_m=300.0), "continuous_asymmetric",
+                           vehicle=rs.vehicle_preset("thesis_car", kind))
+
+
 def test_checkpoint_skips_finished_chunks(tmp_path, monkeypatch):
     first = sweeps.grid_sweep(SMALL, checkpoint=tmp_path, chunk_size=2, progress=False)
     files = sorted(tmp_path.glob("chunk-*.pkl"))

@@ -686,12 +686,16 @@ def run_all(cases: list, memory_mb: float = 100.0, copy: bool = True) -> list:
     return runs
 
 
-def run_many(cases: list[Case], metric_fn, errors: str = "record") -> pd.DataFrame:
+def run_many(cases: list[Case], metric_fn, errors: str = "record", reduced: dict | None = None,
+             stacklevel: int = 3) -> pd.DataFrame:
     """Run prepared cases and return one metrics row per case.
 
     A case that fails keeps its row, with NaN metrics and the message in
     column ``error``; finished cases are never lost. ``errors="raise"``
     raises after all cases have run instead (the message lists the failures).
+    ``reduced``: ``{index: its metrics, or the exception it raised}`` of cases already reduced without their
+    records (:func:`regen_suspension.streamed.run_metrics`): their rows are built the same way, and they are
+    not run again. ``stacklevel``: the warning's, as :func:`warnings.warn` takes it (3: the caller's caller).
     """
     if errors not in ("record", "raise"):
         raise ParameterError(f"errors = {errors!r}: must be 'record' or 'raise'")
@@ -699,31 +703,45 @@ def run_many(cases: list[Case], metric_fn, errors: str = "record") -> pd.DataFra
     rows = [None] * len(cases)
     failures = []
 
+    def row(c, m, diverged: bool = False):  # a case's row from its metrics, or the exception it raised
+        base = {k: v for k, v in c.info.items() if not k.startswith("_")}
+        if diverged:
+            return base | {"error": str(m)}, str(m)
+        if isinstance(m, Exception):
+            msg = f"case '{c.info['case']}': metrics failed: {m}"
+            return base | {"error": msg}, msg
+        return base | dict(m) | {"error": ""}, None
+
     def one(item):
         idx, rec, status = item
-        c = cases[idx]
-        base = {k: v for k, v in c.info.items() if not k.startswith("_")}
+        c = todo[idx]
         if status >= 0:
-            msg = divergence_message(c, status)
-            return idx, base | {"error": msg}, msg
+            return idx, *row(c, divergence_message(c, status), diverged=True)
         try:
             m = metric_fn(c.result(rec, copy=False))  # consumed before the buffer is reused
-            return idx, base | dict(m) | {"error": ""}, None
         except Exception as exc:  # a metric that cannot be computed must not lose the sweep
-            msg = f"case '{c.info['case']}': metrics failed: {exc}"
-            return idx, base | {"error": msg}, msg
+            m = exc
+        return idx, *row(c, m)
 
+    reduced = reduced or {}
+    for i, m in sorted(reduced.items()):  # a reduction's SimulationError is the run's divergence
+        rows[i], msg = row(cases[i], m, diverged=isinstance(m, SimulationError))
+        if msg:
+            failures.append((i, msg))
+    where = [i for i in range(len(cases)) if i not in reduced]
+    todo = [cases[i] for i in where]
     # the metrics' compiled loops, FFTs and array arithmetic release the GIL: a batch's cases share the cores
     with ThreadPoolExecutor(max(1, numba.get_num_threads())) as pool:
-        for batch in run_batches(cases):
-            for idx, row, msg in pool.map(one, batch):  # every case of the batch done before the buffer is reused
-                rows[idx] = row
+        for batch in run_batches(todo):
+            for idx, r, msg in pool.map(one, batch):  # every case of the batch done before the buffer is reused
+                rows[where[idx]] = r
                 if msg:
-                    failures.append(msg)
+                    failures.append((where[idx], msg))
     df = pd.DataFrame(rows)
+    failures = [msg for _i, msg in sorted(failures)]  # in the cases' order, whichever way each ran
     if failures:
         warnings.warn(f"{len(failures)} of {len(cases)} cases failed: " + "; ".join(failures[:3]), RuntimeWarning,
-                      stacklevel=3)
+                      stacklevel=stacklevel)
         if errors == "raise":
             raise SimulationError("; ".join(failures))
     return df

@@ -20,6 +20,9 @@ What it computes, against :func:`~regen_suspension.metrics.road_metrics` of the 
   (:func:`~regen_suspension.metrics.weighting_sections`), run from the start of the run so that it
   has settled by the window: within 1 % of the recorded window's spectral weighting
   (:func:`~regen_suspension.metrics.weighted_rms`), which the window's two ends set (see the test).
+  With ``spectral_wk=True`` a quarter car keeps its window's body acceleration (8 bytes a record, against
+  the 112 of its whole record) and weights its spectrum as the recorded run's metrics do: every metric is
+  then the recorded run's to the bit (:func:`regen_suspension.sweeps.speed_sweep` runs this way).
 
 Sine cases, and shapes without an unrolled loop, go through the recorded path.
 """
@@ -35,7 +38,7 @@ import pandas as pd
 
 from . import jit_cache, unrolled
 from . import road_pass as RP
-from .metrics import metrics_from_sums, pass_inputs, weighting_sections
+from .metrics import metrics_from_sums, pass_inputs, weighted_rms, weighting_sections
 from .roads import SineRoad
 from .simulation import SimulationError, divergence_message, ensure_loop, input_key, loop_args, pack_cases, run_all
 
@@ -86,12 +89,14 @@ def streamable(case) -> bool:
     return not isinstance(case.road, SineRoad) and (case.n_body, case.wheel_params.shape[0]) in unrolled.SHAPES
 
 
-def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list:
+def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True, spectral_wk: bool = False) -> list:
     """Each case's metrics (as ``run.metrics(settle_s, energy)`` of its recorded run), or the exception it raised.
 
     The cases run in batches of at most :data:`INPUT_MB` of road inputs and windows (cases on the same
     inputs hold one copy of them), each batch's cases shared among the cores (longest first); a case that cannot
-    be streamed, or whose Zdot left the switch grid, is run recorded.
+    be streamed, or whose Zdot left the switch grid, is run recorded. ``spectral_wk``: a quarter car's Wk is the
+    spectral weighting of its window's body acceleration, kept while it runs (:func:`_keeps_acc`), as its recorded
+    run's is; False: the recursive filter's, which keeps nothing.
     """
     out: list = [None] * len(cases)
     recorded = []
@@ -102,9 +107,10 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list
     for i in todo + [None]:
         key = None if i is None else input_key(cases[i])
         mb = 0.0 if i is None else 16.0 * (2 * cases[i].n_steps + 1) * cases[i].wheel_params.shape[0] / 1e6
-        win = 0.0 if i is None else _window_mb(cases[i])
+        win = 0.0 if i is None else _window_mb(cases[i]) + (8.0 * cases[i].n_records / 1e6 if spectral_wk and
+                                                            _keeps_acc(cases[i]) else 0.0)
         if batch and (i is None or size + win + (mb if key not in held else 0.0) > INPUT_MB):
-            recorded += _stream_batch(cases, batch, settle_s, energy, out)
+            recorded += _stream_batch(cases, batch, settle_s, energy, out, spectral_wk)
             batch, size, held = [], 0.0, set()
         if i is not None:
             batch.append(i)
@@ -120,13 +126,19 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True) -> list
     return out
 
 
+def _keeps_acc(case) -> bool:
+    """A quarter car (one body coordinate, one wheel, no vehicle model): its records' column 2 is the body
+    acceleration that :func:`~regen_suspension.metrics.road_metrics` weights."""
+    return case.model is None and case.n_body == 1 and case.wheel_params.shape[0] == 1
+
+
 def _window_mb(case) -> float:
     """MB of the windows a streamed case holds (:func:`~regen_suspension.road_pass.streams`), at most a round's rows."""
     rows = RP.CARRY + min(CHUNK_STEPS, case.n_steps) // case.stride + 2
     return 8.0 * 14 * rows * case.wheel_params.shape[0] / 1e6
 
 
-def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) -> list:
+def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list, spectral_wk: bool = False) -> list:
     """Stream the cases ``idx`` (one batch) into ``out``; return those to run recorded instead."""
     chunk = [cases[i] for i in idx]
     skips = np.array([_skip(c, settle_s) for c in chunk], np.int64)
@@ -165,8 +177,9 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
     zs_offs[1:] = np.cumsum([z.size for z in zs])
     zs_all = np.concatenate(zs) if zs_offs[-1] else np.empty(0)
     on_all = np.concatenate(on)
-    status, res, body, wheel_off = _integrate(chunk, skips, np.stack(consts), np.stack(zis), zs_all, on_all, zs_offs,
-                                              np.stack(filts), np.stack(seats))
+    keep = [spectral_wk and _keeps_acc(c) for c in chunk]
+    status, res, body, wheel_off, accs = _integrate(chunk, skips, np.stack(consts), np.stack(zis), zs_all, on_all,
+                                                    zs_offs, np.stack(filts), np.stack(seats), keep)
     again = []
     for q, c in enumerate(chunk):
         if status[q] >= 0:
@@ -178,16 +191,18 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list) ->
             again.append(idx[q])
             continue
         try:
-            out[idx[q]] = _metrics(c, r, nw, ctx[q], energy)
+            wk = None if accs[q] is None else weighted_rms(accs[q], c.dt_s * c.stride)  # as road_metrics weights it
+            out[idx[q]] = _metrics(c, r, nw, ctx[q], energy, wk)
         except Exception as exc:  # noqa: BLE001 - the caller records it beside the case
             out[idx[q]] = exc
     return again
 
 
-def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats):
+def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats, keep=None):
     """Integrate the cases ``chunk``, each :data:`CHUNK_STEPS` steps a round with every round's records folded
-    into its streams. Returns ``(status, res, body, wheel_off)``: the step each case diverged at (-1:
-    none), each wheel's output (``W_*``) and each case's body sums (``B_*``).
+    into its streams. Returns ``(status, res, body, wheel_off, accs)``: the step each case diverged at (-1:
+    none), each wheel's output (``W_*``), each case's body sums (``B_*``), and the body acceleration of the
+    window (record column 2, from record ``skips[c]`` on) of each case whose ``keep[c]``, else None.
 
     A thread per core takes the cases one at a time, longest first, and runs each to its end: a
     round is the shape's loop (``run_<nb>_<nw>``, :func:`~regen_suspension.unrolled.runs`) from the
@@ -236,6 +251,7 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
         grids = [(zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
                  for i in range(wa, wb)]
         own_row = RECORD_INTO_WINDOW and nw == 1 and nb == 1 and geos[wa, 0] == 1.0  # its record row is its window row
+        acc = accs[c]
         done = 0
         while done < n_steps:
             k = min(CHUNK_STEPS, n_steps - done)
@@ -261,6 +277,9 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
             m += final and k >= rs and (k - rs) % s == 0  # the run's last state, recorded
             if m:
                 rows = wbuf[wa, n0:n0 + m] if direct else out[:m * width].reshape(m, width)
+                if acc is not None and rec0 + m > skips[c]:  # the window's body acceleration, before absorb moves it
+                    lo = max(int(skips[c]) - rec0, 0)
+                    acc[rec0 + lo - skips[c]:rec0 + m - skips[c]] = rows[lo:, 2]
                 RP.absorb(rows, rec0, skips[c], c, wa, wb, nb, geos, seats[c], filts[c], wbuf, wst, ints, zf, body,
                           direct)
             for i in range(wa, wb):
@@ -270,6 +289,8 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
 
     order = np.argsort(-(nst * nws), kind="stable")
     status = np.full(n, -1, np.int64)
+    accs = [np.full(int(chunk[c].n_records - skips[c]), np.nan) if keep is not None and keep[c] else None
+            for c in range(n)]
     with ThreadPoolExecutor(max(1, numba.get_num_threads())) as pool:
         for c, st in zip(order, pool.map(one, order)):
             status[c] = st
@@ -278,16 +299,21 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats)
         res[i, :RP.N_RESULTS] = RP.finish(wst[i], wbuf[i, max(int(ints[i, 0]) - 1, 0)], consts[i])
         res[i, RP.W_WK2] = wst[i, RP.T_WK2]
         res[i, RP.W_BEYOND] = wst[i, RP.T_BEYOND]
-    return status, res, body, wheel_off
+    for c in range(n):  # every record of the window kept: a gap would be a NaN in it
+        if accs[c] is not None and status[c] < 0 and not np.isfinite(accs[c]).all():
+            raise AssertionError(f"case {c}: {int(np.isnan(accs[c]).sum())} of its window's accelerations were not kept")
+    return status, res, body, wheel_off, accs
 
 
-def _metrics(case, r, nw: int, ctx: list, energy: bool) -> pd.Series:
-    """A streamed case's metrics from its output vector (``road_pass.W_*`` per wheel, then ``B_*``)."""
+def _metrics(case, r, nw: int, ctx: list, energy: bool, wk: float | None = None) -> pd.Series:
+    """A streamed case's metrics from its output vector (``road_pass.W_*`` per wheel, then ``B_*``); ``wk``: a
+    quarter car's Wk RMS weighted otherwise (None: the recursive filter's)."""
     corners = []
     for j in range(nw):
         w = r[j * RP.W_SIZE:(j + 1) * RP.W_SIZE]
         n = w[RP.R_N]
-        corners.append(metrics_from_sums(w[:RP.N_RESULTS], math.sqrt(w[RP.W_WK2] / n), ctx[j], energy))
+        corners.append(metrics_from_sums(w[:RP.N_RESULTS], math.sqrt(w[RP.W_WK2] / n) if wk is None else wk, ctx[j],
+                                         energy))
     if case.model is None:
         return corners[0]
     from .vehicles import vehicle_metrics

@@ -127,6 +127,8 @@ def speed_sweep(speeds_kmh, roads, dampers, *, vehicle=None, generator=None, cir
         Speeds, km/h (> 0).
     roads : Road or list of Road
     dampers : Damper, name, or list of them
+    vehicle : VehicleParams, optional
+        The quarter car (Table 2.3 by default); a half or full car is refused (:func:`grid_sweep` sweeps them).
     record_dt_s : float
         Metrics are computed from samples at most this far apart (s); the
         integrator's own step is finer at high speed. 1 ms resolves the PSDs
@@ -147,6 +149,10 @@ def speed_sweep(speeds_kmh, roads, dampers, *, vehicle=None, generator=None, cir
     dampers = [dampers] if isinstance(dampers, (Damper, str)) else list(dampers)
     speeds = [check_positive("speeds_kmh", s, "vehicle speed, km/h") for s in np.atleast_1d(speeds_kmh)]
     check_positive("record_dt_s", record_dt_s, "recording interval, s")
+    if hasattr(vehicle, "prepare_case"):  # its runs have no quarter car's channels for road_metrics
+        raise ParameterError(f"vehicle = a {vehicle.kind} car: speed_sweep runs the quarter car (a VehicleParams, "
+                             "e.g. rs.thesis_vehicle()); sweep a half or full car with rs.grid_sweep, whose points "
+                             "take model='half' or 'full'")
     dampers = [as_damper(dd) for dd in dampers]
     if cache:
         kw = dict(vehicle=vehicle, generator=generator, circuit=circuit, dt_s=dt_s, settle_s=settle_s,
@@ -161,9 +167,23 @@ def speed_sweep(speeds_kmh, roads, dampers, *, vehicle=None, generator=None, cir
                 cases.append(c)
                 keys.append((r.name, damper_label(d), s))
                 order.append((ir, kd, js))
-    df = run_many(cases, lambda run: road_metrics(run, settle_s), errors)
+    df = road_table(cases, settle_s, errors)
     df.index = pd.MultiIndex.from_tuples(keys, names=["road_name", "damper_name", "speed_kmh"])
     return df.iloc[sorted(range(len(order)), key=order.__getitem__)]
+
+
+def road_table(cases: list, settle_s: float = 2.0, errors: str = "record") -> pd.DataFrame:
+    """``run_many(cases, lambda run: road_metrics(run, settle_s), errors)``, the quarter cars reduced as they run.
+
+    A quarter car's road case is reduced while it integrates, its Wk weighted from its window's body acceleration
+    (:func:`regen_suspension.streamed.run_metrics` with ``spectral_wk=True``): its metrics are its recorded run's
+    to the bit (``tests/test_streamed.py``), without the 112 bytes a step of its records. Every other case (a sine,
+    a half or full car) runs recorded. The rows, their messages and the warning are :func:`run_many`'s.
+    """
+    quarter = [i for i, c in enumerate(cases) if streamed.streamable(c) and streamed._keeps_acc(c)]
+    got = streamed.run_metrics([cases[i] for i in quarter], settle_s, spectral_wk=True) if quarter else []
+    return run_many(cases, lambda run: road_metrics(run, settle_s), errors, reduced=dict(zip(quarter, got)),
+                    stacklevel=4)
 
 
 def input_key(inputs) -> str:
