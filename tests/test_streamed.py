@@ -261,7 +261,7 @@ def test_a_quarter_car_with_its_window_kept_has_every_recorded_metric_to_the_bit
     whose window starts inside a round. A half or full car keeps nothing (its seat is weighted recursively)."""
     labels = [lab for lab, _ in CASES + EXTRA]
     cases = [_prepare(kw) for _, kw in CASES + EXTRA]
-    quarter = [q for q, c in enumerate(cases) if streamed._keeps_acc(c)]
+    quarter = [q for q, c in enumerate(cases) if streamed.keeps_acc(c)]
     assert len(quarter) >= 8 and len(quarter) < len(cases)  # the vehicles of CASES are left to the recursive filter
     for energy in (True, False):
         got = streamed.run_metrics([cases[q] for q in quarter], energy=energy, spectral_wk=True)

@@ -95,7 +95,7 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True, spectra
     The cases run in batches of at most :data:`INPUT_MB` of road inputs and windows (cases on the same
     inputs hold one copy of them), each batch's cases shared among the cores (longest first); a case that cannot
     be streamed, or whose Zdot left the switch grid, is run recorded. ``spectral_wk``: a quarter car's Wk is the
-    spectral weighting of its window's body acceleration, kept while it runs (:func:`_keeps_acc`), as its recorded
+    spectral weighting of its window's body acceleration, kept while it runs (:func:`keeps_acc`), as its recorded
     run's is; False: the recursive filter's, which keeps nothing.
     """
     out: list = [None] * len(cases)
@@ -108,7 +108,7 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True, spectra
         key = None if i is None else input_key(cases[i])
         mb = 0.0 if i is None else 16.0 * (2 * cases[i].n_steps + 1) * cases[i].wheel_params.shape[0] / 1e6
         win = 0.0 if i is None else _window_mb(cases[i]) + (8.0 * cases[i].n_records / 1e6 if spectral_wk and
-                                                            _keeps_acc(cases[i]) else 0.0)
+                                                            keeps_acc(cases[i]) else 0.0)
         if batch and (i is None or size + win + (mb if key not in held else 0.0) > INPUT_MB):
             recorded += _stream_batch(cases, batch, settle_s, energy, out, spectral_wk)
             batch, size, held = [], 0.0, set()
@@ -126,7 +126,7 @@ def run_metrics(cases: list, settle_s: float = 2.0, energy: bool = True, spectra
     return out
 
 
-def _keeps_acc(case) -> bool:
+def keeps_acc(case) -> bool:
     """A quarter car (one body coordinate, one wheel, no vehicle model): its records' column 2 is the body
     acceleration that :func:`~regen_suspension.metrics.road_metrics` weights."""
     return case.model is None and case.n_body == 1 and case.wheel_params.shape[0] == 1
@@ -177,7 +177,7 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list, sp
     zs_offs[1:] = np.cumsum([z.size for z in zs])
     zs_all = np.concatenate(zs) if zs_offs[-1] else np.empty(0)
     on_all = np.concatenate(on)
-    keep = [spectral_wk and _keeps_acc(c) for c in chunk]
+    keep = [spectral_wk and keeps_acc(c) for c in chunk]
     status, res, body, wheel_off, accs = _integrate(chunk, skips, np.stack(consts), np.stack(zis), zs_all, on_all,
                                                     zs_offs, np.stack(filts), np.stack(seats), keep)
     again = []
@@ -331,4 +331,4 @@ def _metrics(case, r, nw: int, ctx: list, energy: bool, wk: float | None = None)
     return vehicle_metrics(case.model, body, corners, energy)
 
 
-__all__ = ["run_metrics", "streamable"]
+__all__ = ["keeps_acc", "run_metrics", "streamable"]

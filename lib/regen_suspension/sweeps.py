@@ -180,7 +180,7 @@ def road_table(cases: list, settle_s: float = 2.0, errors: str = "record") -> pd
     to the bit (``tests/test_streamed.py``), without the 112 bytes a step of its records. Every other case (a sine,
     a half or full car) runs recorded. The rows, their messages and the warning are :func:`run_many`'s.
     """
-    quarter = [i for i, c in enumerate(cases) if streamed.streamable(c) and streamed._keeps_acc(c)]
+    quarter = [i for i, c in enumerate(cases) if streamed.streamable(c) and streamed.keeps_acc(c)]
     got = streamed.run_metrics([cases[i] for i in quarter], settle_s, spectral_wk=True) if quarter else []
     return run_many(cases, lambda run: road_metrics(run, settle_s), errors, reduced=dict(zip(quarter, got)),
                     stacklevel=4)

@@ -294,8 +294,10 @@ AHEAD = {"07_vehicle_models": ("full", "half"), "06_design_space": ("stream",)}
 def compile_ahead(kinds) -> None:
     """Compile (or load) the kernels of the vehicle models ``kinds`` and their metrics: a short city run of each.
 
-    ``"stream"`` is what the design space's grid sweep adds to the quarter car's: the reduction of its
-    records while they integrate (:func:`regen_suspension.road_pass.absorb`, :mod:`regen_suspension.streamed`).
+    ``"stream"`` is what the design space's grid sweep and every speed sweep add to the quarter car's: the
+    reduction of its records while they integrate (:func:`regen_suspension.road_pass.absorb`,
+    :mod:`regen_suspension.streamed`). The first chapters' speed sweeps need it too, and whichever process comes
+    to it first compiles it under its lock.
 
     The batch runs this in a process of its own beside the first chapters. Those two start with the same
     quarter-car compile, which one of them does under its lock while the other waits; the idle core
