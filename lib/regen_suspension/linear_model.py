@@ -17,6 +17,7 @@ tests (:func:`frequency_response`, :func:`transmissibility`) and the modes of
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -70,8 +71,19 @@ def state_matrices(model, c_ns_per_m):
 
 def fastest_rate(model, c_max_ns_per_m: float, electrical_rate: float = 0.0) -> float:
     """Largest |eigenvalue| (1/s) of the model linearised with damper slope ``c_max`` at every wheel."""
+    try:
+        lam = _fastest_mechanical(model, float(c_max_ns_per_m))
+    except TypeError:  # a model that cannot be a key (not one of the package's frozen dataclasses)
+        lam = _fastest_mechanical.__wrapped__(model, float(c_max_ns_per_m))
+    return max(lam, electrical_rate)
+
+
+@functools.lru_cache(maxsize=256)
+def _fastest_mechanical(model, c_max_ns_per_m: float) -> float:
+    """:func:`fastest_rate` of the mechanics alone, kept per (model, slope): the models are frozen dataclasses, equal
+    exactly where every field is, and a sweep's points share a few (a 64-point grid built this 64 times, 0.1 ms each)."""
     a, _, _ = state_matrices(model, c_max_ns_per_m)
-    return max(float(np.max(np.abs(np.linalg.eigvals(a)))), electrical_rate)
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
 
 
 def wheel_delays_s(model, speed_mps: float) -> np.ndarray:

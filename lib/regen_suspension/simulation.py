@@ -710,7 +710,7 @@ def run_many(cases: list[Case], metric_fn, errors: str = "record", reduced: dict
         if isinstance(m, Exception):
             msg = f"case '{c.info['case']}': metrics failed: {m}"
             return base | {"error": msg}, msg
-        return base | dict(m) | {"error": ""}, None
+        return base | (m.to_dict() if isinstance(m, pd.Series) else dict(m)) | {"error": ""}, None  # dict(Series): 5x slower
 
     def one(item):
         idx, rec, status = item

@@ -152,17 +152,13 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list, sp
     if not chunk:
         return []
     nws = [c.wheel_params.shape[0] for c in chunk]
-    consts, zis, zs, on, filts, seats, ctx = [], [], [], [], [], [], []
+    consts, zis, filts, seats, ctx = [], [], [], [], []
     for c, nw in zip(chunk, nws):
         cx = [_context(c, j) for j in range(nw)]
         ctx.append(cx)
         for j in range(nw):
             k, z = pass_inputs(cx[j])
             consts.append(k)
-            p = np.ascontiguousarray(c.wheel_params[j], float)
-            g = RP.switch_grid(p, bool(k[RP.C_ELECTRICAL] > 0.0 and k[RP.C_CHARGING] > 0.0), -RP.ZD_LIMIT, RP.ZD_LIMIT)
-            zs.append(g[0])
-            on.append(g[1])
         zis.append(z)  # the same for every wheel: it follows from the circuit alone
         dt_rec = c.dt_s * c.stride
         filts.append(np.stack([weighting_sections("wk", dt_rec), weighting_sections("wd", dt_rec)]))
@@ -173,13 +169,9 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list, sp
         else:
             seat[0] = 1.0
         seats.append(seat)
-    zs_offs = np.zeros(len(zs) + 1, np.int64)
-    zs_offs[1:] = np.cumsum([z.size for z in zs])
-    zs_all = np.concatenate(zs) if zs_offs[-1] else np.empty(0)
-    on_all = np.concatenate(on)
     keep = [spectral_wk and keeps_acc(c) for c in chunk]
-    status, res, body, wheel_off, accs = _integrate(chunk, skips, np.stack(consts), np.stack(zis), zs_all, on_all,
-                                                    zs_offs, np.stack(filts), np.stack(seats), keep)
+    status, res, body, wheel_off, accs = _integrate(chunk, skips, np.stack(consts), np.stack(zis), np.stack(filts),
+                                                    np.stack(seats), keep)
     again = []
     for q, c in enumerate(chunk):
         if status[q] >= 0:
@@ -198,7 +190,7 @@ def _stream_batch(cases, idx: list, settle_s: float, energy: bool, out: list, sp
     return again
 
 
-def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats, keep=None):
+def _integrate(chunk, skips, consts, zis, filts, seats, keep=None):
     """Integrate the cases ``chunk``, each :data:`CHUNK_STEPS` steps a round with every round's records folded
     into its streams. Returns ``(status, res, body, wheel_off, accs)``: the step each case diverged at (-1:
     none), each wheel's output (``W_*``), each case's body sums (``B_*``), and the body acceleration of the
@@ -248,8 +240,8 @@ def _integrate(chunk, skips, consts, zis, zs_all, on_all, zs_offs, filts, seats,
         if nw > 1:  # a round's inputs, wheel after wheel (one wheel's are a slice of its run's)
             xo, vo = np.empty(nw * (2 * CHUNK_STEPS + 1)), np.empty(nw * (2 * CHUNK_STEPS + 1))
         out = np.empty(int(cap[c]) * width)
-        grids = [(zs_all[zs_offs[i]:zs_offs[i + 1]], on_all[zs_offs[i] + i:zs_offs[i + 1] + i + 1])
-                 for i in range(wa, wb)]
+        grids = [RP.switch_grid(params[i], bool(consts[i, RP.C_ELECTRICAL] > 0.0 and consts[i, RP.C_CHARGING] > 0.0),
+                                -RP.ZD_LIMIT, RP.ZD_LIMIT) for i in range(wa, wb)]  # each wheel's, on its thread
         own_row = RECORD_INTO_WINDOW and nw == 1 and nb == 1 and geos[wa, 0] == 1.0  # its record row is its window row
         acc = accs[c]
         done = 0

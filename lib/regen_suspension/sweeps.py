@@ -392,7 +392,7 @@ def run_points(points: list[dict], settle_s: float = 2.0, record_dt_s: float = 1
             elif isinstance(m, Exception):
                 rows[i] = row | {"error": f"case '{c.info['case']}': metrics failed: {m}"}
             else:
-                rows[i] = row | dict(m) | {"error": ""}
+                rows[i] = row | m.to_dict() | {"error": ""}  # not dict(m): a Series' items one by one, 5x slower
     return rows
 
 

@@ -64,7 +64,11 @@ library_sweep_points_per_s
     recorded and reduced afterwards (the path before), and ``streamed_over_recorded`` the time ratio.
 dask_vs_serial_ratio
     The same sweep on a ``dask.distributed.LocalCluster`` of 2 worker processes x 1 thread
-    (:func:`regen_suspension.workflow.dask_workers.dask_executor`, chunks of 16, workers warm) over the in-process time.
+    (:func:`regen_suspension.workflow.dask_workers.dask_executor`, chunks of 16, workers warm) over the in-process time:
+    the median of five ratios, each of a Dask sweep and an in-process sweep run one after the other
+    (``dask_vs_serial_pairs``: the seconds of each pair, Dask first; see :func:`_paired_times`). Taken from two
+    medians minutes apart, as before 2026-12-24, the ratio scattered 1.24-1.69 over runs of unchanged code; three
+    alternating pairs in one process gave 1.04, 0.78 and 1.24 while the in-process time itself moved 0.77-1.00 s.
 papermill_overhead_s_per_case
     ``python -m regen_suspension.workflow.papermill_sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
     8 speeds) with the runner's default workers (one per core): the mean per case of its wall time minus the
@@ -315,9 +319,11 @@ def _sweep_keys() -> dict:
             Client(cl) as client:
         ex = dask_executor(client)  # the workers load the compiled cache the serial sweep filled
         sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16, progress=False)  # warm the workers
-        out["dask_sweep_s"] = _median_time(lambda: sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16,
-                                                                     progress=False))
-    out["dask_vs_serial_ratio"] = out["dask_sweep_s"] / serial
+        pairs = _paired_times(lambda: sweeps.grid_sweep(LIBRARY_GRID, executor=ex, chunk_size=16, progress=False),
+                              lambda: sweeps.grid_sweep(LIBRARY_GRID, progress=False))
+    out["dask_sweep_s"] = statistics.median(d for d, _ in pairs)
+    out["dask_vs_serial_pairs"] = pairs
+    out["dask_vs_serial_ratio"] = statistics.median(d / s for d, s in pairs)
 
 
     # oversubscribed (4 at once on this machine's 2 cores: a case's wall time also holds its waits for a core;
