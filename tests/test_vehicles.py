@@ -172,6 +172,28 @@ def test_step_halving_changes_no_metric_by_more_than_a_tenth_of_a_percent(city):
         assert a[k] == pytest.approx(b[k], rel=1e-3), k
 
 
+def test_right_tracks_share_their_turns_and_each_is_computed_afresh_to_the_bit():
+    # the turns arccos(rho_k) are kept per PSD, track and coherence (tracks._shared_turns), not per right track:
+    # each seed's and shift's coefficients must be its own computation (the ratio found now) to the bit, and
+    # another track width or coherence model must get turns of its own
+    from regen_suspension import tracks
+
+    road = rs.city_road(length_m=600.0)  # the two-slope stand-in: its isotropic ratio is the integral per bin
+    for seed, shift in ((3, 0.0), (11, 2.7)):
+        right = RightTrack.beside(road.with_(seed=seed), 1.5, "isotropic").with_(shift_m=shift)
+        left = RandomRoad._unshifted_coefficients(right)
+        n = np.arange(left.size) / right.length_m
+        turn = rs.roads.libm(math.acos, np.clip(coherence_ratio(right, n, 1.5, "isotropic"), -1.0, 1.0))
+        sign = np.where(np.random.default_rng([seed, 1]).random(left.size) < 0.5, -1.0, 1.0)
+        assert np.array_equal(right._unshifted_coefficients(), left * np.exp(1j * sign * turn))
+        assert tracks._shared_turns(right._seedless()) is tracks._shared_turns(
+            RightTrack.beside(road, 1.5, "isotropic")._seedless()), "one PSD and track: one set of turns"
+    base = tracks._shared_turns(RightTrack.beside(road, 1.5, "isotropic")._seedless())
+    for other in (RightTrack.beside(road, 1.8, "isotropic"), RightTrack.beside(road, 1.5, "ammon"),
+                  RightTrack.beside(road.scaled(8.0), 1.5, "ammon")):
+        assert not np.array_equal(tracks._shared_turns(other._seedless()), base), other
+
+
 @pytest.mark.parametrize("model,two_slope", [("isotropic", False), ("isotropic", True), ("ammon", False),
                                              ("ammon:major_road_concrete", False)])
 def test_right_track_has_the_left_psd_and_the_target_coherence(model, two_slope):

@@ -25,6 +25,7 @@ tracks is read by :func:`read_track_pair_csv`.
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -33,8 +34,8 @@ import numpy as np
 from scipy import special
 
 from .parameters import ParameterError, check_positive
-from .roads import (MeasuredRoad, ProfileError, RandomRoad, Road, SineRoad, _column_unit, iso8608_class_of, libm,
-                    power)
+from .roads import (MeasuredRoad, ProfileError, RandomRoad, Road, SineRoad, _column_unit, _shared_amplitudes,
+                    iso8608_class_of, libm, power)
 
 #: (Omega_p in rad/m, p, a) of :func:`ammon_coherence` for the ISO 8608 classes, w = 2 (Löhe and
 #: Zehelein 2005). Classes F to H have none: no measured coherence of such roads was published.
@@ -208,17 +209,31 @@ class RightTrack(RandomRoad):
 
     def _unshifted_coefficients(self):
         left = RandomRoad._unshifted_coefficients(self)
-        n = np.arange(left.size) / self.length_m
-        rho = coherence_ratio(self, n, self.track_m, self.coherence)
+        turn = _shared_turns(self._seedless())
         rng = np.random.default_rng([int(self.seed), 1])  # a stream independent of the left track's
         sign = np.where(rng.random(left.size) < 0.5, -1.0, 1.0)
-        return left * np.exp(1j * sign * libm(math.acos, np.clip(rho, -1.0, 1.0)))
+        return left * np.exp(1j * sign * turn)
+
+    def _turns(self):
+        """``arccos(rho_k)`` of every component (the same for every seed and shift)."""
+        n = np.arange(_shared_amplitudes(self._seedless()).size) / self.length_m
+        rho = coherence_ratio(self, n, self.track_m, self.coherence)
+        turn = libm(math.acos, np.clip(rho, -1.0, 1.0))
+        turn.flags.writeable = False
+        return turn
 
     @classmethod
     def beside(cls, left: RandomRoad, track_m: float, coherence: str = "isotropic") -> "RightTrack":
         fields = {k: getattr(left, k) for k in RandomRoad.__dataclass_fields__}
         fields["label"] = left.label
         return cls(**fields, track_m=track_m, coherence=coherence)
+
+
+@functools.lru_cache(maxsize=64)
+def _shared_turns(psd_right: RightTrack):
+    # shared by every seed and shift of a right track: its coherence ratio, for a two-slope road an integral per
+    # component (0.3 s), was found again for each right wheel of each case (10 full-car cases: 1.9 of their 2.2 s)
+    return psd_right._turns()
 
 
 @dataclass(frozen=True)
