@@ -479,8 +479,8 @@ def sums(rec, c, zero_in_shunt, p):
 
 def compile_feed(rows, c, zero_in_shunt, p) -> None:
     """Compile (or load) a stream's functions under the keyed folder's lock, for rows like ``rows`` (no work done):
-    :func:`feed`, :func:`switch_grid`, :func:`stream_state` and :func:`finish` (the last three, unlocked, were
-    compiled by each of the processes that came to them at once: 3.5 and 2.0 s of a cold ``make run``'s CPU)."""
+    :func:`feed`, :func:`switch_grid`, :func:`stream_state` and :func:`finish` (unlocked, one cold ``make run``
+    compiled switch_grid in two processes and finish in three: 3.5 and 2.0 s of CPU in all)."""
     jit_cache.ensure_compiled(stream_state)
     jit_cache.ensure_compiled(switch_grid, p, False, -ZD_LIMIT, ZD_LIMIT)  # not charging: no switch to find
     jit_cache.ensure_compiled(finish, stream_state(), np.zeros(rows.shape[1]), c)
