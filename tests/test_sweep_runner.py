@@ -207,3 +207,28 @@ def test_the_chapter_4_spec_reproduces_the_notebooks_efficiency_curves(tmp_path)
             # the same cases through the same code; the JSON round trip keeps a float's 17 digits:
             # every speed's efficiency is the notebook's exactly
             assert got.tolist() == nb.tolist(), (law, tag)
+
+
+@pytest.mark.slow  # starts a kernel
+def test_a_kernel_stuck_in_its_exit_is_terminated_after_half_the_shutdown_wait():
+    from regen_suspension.workflow.ipc_kernel import SHUTDOWN_WAIT_S, IPCKernelManager
+
+    # ipykernel 7.4's control thread can stall a kernel's exit until it is terminated (see ipc_kernel); a kernel
+    # whose exit sleeps stands in for it. jupyter_client's default would wait 2.5 s before the SIGTERM.
+    km = IPCKernelManager(kernel_name="python3")
+    km.start_kernel()
+    kc = km.client()
+    kc.start_channels()
+    try:
+        kc.wait_for_ready(timeout=60)
+        reply = kc.execute_interactive("import atexit, time\natexit.register(time.sleep, 30)", timeout=60)
+        assert reply["content"]["status"] == "ok"
+    finally:
+        kc.stop_channels()
+    t = time.perf_counter()
+    km.shutdown_kernel()
+    took = time.perf_counter() - t
+    assert not km.is_alive()
+    # SIGTERM at SHUTDOWN_WAIT_S / 2 = 0.5 s, then the polls (0.02 s) and the reaping; 1.5 s leaves room for a
+    # loaded machine and is still under the default's 2.5 s wait before any signal
+    assert SHUTDOWN_WAIT_S / 2 <= took < 1.5, took
