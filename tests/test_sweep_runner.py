@@ -134,6 +134,24 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_case(tmp_path):
         assert res.set_index("case_id").loc[cid, "pid"] == st["metrics"]["pid"], "a finished case ran again"
 
 
+@pytest.mark.slow  # starts notebook kernels
+def test_a_worker_runs_its_cases_in_one_process_and_one_that_dies_is_replaced(tmp_path):
+    rows = [{"x": 1.0}, {"x": 2.0}, {"x": 3.0, "crash": True}, {"x": 4.0}, {"x": 5.0}]
+    r = _cli(_spec(tmp_path, rows=rows, workers=1))  # one worker: the cases run in this order
+    assert r.returncode == 1
+    res = pd.read_csv(tmp_path / "out" / "results.csv")
+    ok = res[res["status"] == "ok"]
+    assert list(ok["y"]) == [1.0, 4.0, 16.0, 25.0]
+    # a kernel per case; the cases before the crash ran in one case process, those after it in another
+    assert ok["pid"].nunique() == 4
+    parents = list(ok["ppid"])
+    assert parents[0] == parents[1] != parents[2] == parents[3]
+    crashed = res.iloc[2]
+    # not a kernel start: not retried; its error is the last line its process and kernel printed (its case.log)
+    assert crashed["status"] == "failed" and crashed["attempts"] == 1
+    assert crashed["error"] == "probe: ending the case process"
+
+
 def _flaky_kernel(tmp_path, failures: int) -> dict:
     """A kernelspec whose first ``failures`` starts exit at once (a kernel that does not come up)."""
     kdir = tmp_path / "jupyter" / "kernels" / "flaky"

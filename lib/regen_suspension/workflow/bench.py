@@ -72,8 +72,8 @@ dask_vs_serial_ratio
 papermill_overhead_s_per_case
     ``python -m regen_suspension.workflow.papermill_sweep`` on 8 cases of ``04_energy_regeneration`` (headline cells,
     8 speeds) with the runner's default workers (one per core): the mean per case of its wall time minus the
-    notebook's own compute (the sum of its cells' run times): process and kernel start-up, parameter
-    injection, writing. ``papermill_overhead_s_per_case_4_workers``: the same with 4 workers on the 2 cores,
+    notebook's own compute (the sum of its cells' run times): the kernel's start and exit, parameter
+    injection, writing, and a worker's process start-up (papermill's import) in its first case. ``papermill_overhead_s_per_case_4_workers``: the same with 4 workers on the 2 cores,
     where a case's wall time also holds its waits for a core.
 road_metrics_pass_speedup
     The road metrics of the library sweep's 64 runs, one thread, a batch of records at a time: the estimators on the channel arrays

@@ -9,6 +9,8 @@ own kernel, and writes into the spec's output folder::
     cases/<case_id>/metrics.json     the headline numbers the notebook wrote (``metrics_path``)
     cases/<case_id>/status.json      how the case ended
     cases/<case_id>/figures/         the figures it saved (its ``out_dir``)
+    cases/<case_id>/case.log         what its process and its kernel printed while it ran
+    workers.log                      what the workers' processes printed outside their cases
 
 The spec (YAML, read with ``yaml.safe_load``)::
 
@@ -31,10 +33,13 @@ stops the sweep with a message naming it. ``out_dir`` and ``metrics_path`` are s
 A case is identified by a hash of its parameters, the notebook's content and ``cells``: a rerun of
 the same spec runs only the cases that are missing or failed, and a changed notebook runs again.
 Every file is written atomically, so an interrupted sweep (Ctrl-C, a killed process) loses nothing
-that finished. Each case runs in a child process (papermill changes the working directory, which
-threads must not) that starts its own kernel; a kernel that fails to start ("Kernel didn't
-respond", "Kernel died before replying", a port already in use) is retried at most twice, an error
-raised by a cell of the notebook is not. The exit status is 1 when any case failed, 2 for a bad spec.
+that finished. Each worker runs its cases one after another in a child process of its own
+(papermill changes the working directory, which threads must not), which imports papermill once
+(0.5-0.6 s of a core; a case's overhead over its own compute fell from 1.4-1.9 to 1.0-1.1 s, 8 cases
+on 2 workers), and each case starts a kernel of its own; a process that dies is replaced at the next
+case. A kernel that fails to start ("Kernel didn't respond", "Kernel died before replying", a port
+already in use) is retried at most twice, an error raised by a cell of the notebook (or the death of
+the process running the case) is not. The exit status is 1 when any case failed, 2 for a bad spec.
 """
 from __future__ import annotations
 
@@ -57,15 +62,14 @@ import pandas as pd
 from ..parameters import ParameterError
 from ..paths import repo_root, writable_dir, write_atomic
 from .batch import NOTEBOOK_DIR, ParameterNameError, validate
-from .papermill_case import trimmed
+from .papermill_case import EXIT_KERNEL_START, LOG, trimmed
 
 SPEC_KEYS = ("notebook", "output", "parameters", "rows", "workers", "cells", "kernel", "timeout_s")
 RUNNER_PARAMETERS = ("out_dir", "metrics_path")
 CELLS = ("all", "headline")
 METRICS_TAG = "metrics"
 MAX_RETRIES = 2  # kernel start-up failures only
-CHILD = Path(__file__).with_name("papermill_case.py")  # runs one case; its exit status 75 = the kernel did not start
-EXIT_KERNEL_START = 75
+CHILD = Path(__file__).with_name("papermill_case.py")  # runs a worker's cases, one after another
 
 
 class SpecError(ValueError):
@@ -198,7 +202,70 @@ def provenance() -> dict:
 # ----------------------------------------------------------------- the sweep
 
 
-def _run_case(spec: Spec, params: dict, cid: str, meta: dict, stop: threading.Event, children: set) -> dict:
+class _CaseProcesses:
+    """A case process (``papermill_case.py --serve``) per worker thread, started at the thread's first case.
+
+    A process that dies (a crash, a kill) is replaced at the next case. :meth:`close` lets every process finish
+    and exit; :meth:`terminate` stops them at once.
+    """
+
+    def __init__(self, log: Path):
+        self.log = log  # what a process prints outside its cases (its start-up)
+        self._local = threading.local()
+        self._all: set = set()
+        self._lock = threading.Lock()
+
+    def run(self, job: Path) -> tuple[dict | None, int | None]:
+        """The case of ``job``: its result line's json, or None and the process's exit status if it died."""
+        proc = getattr(self._local, "proc", None)
+        if proc is None or proc.poll() is not None:
+            with open(self.log, "a") as err:
+                proc = subprocess.Popen([sys.executable, str(CHILD), "--serve"], stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, stderr=err, text=True, bufsize=1)
+            self._local.proc = proc
+            with self._lock:
+                self._all.add(proc)
+        try:
+            proc.stdin.write(f"{job}\n")
+            proc.stdin.flush()
+            for line in proc.stdout:
+                if line.startswith("SWEEP-RESULT "):
+                    return json.loads(line[len("SWEEP-RESULT "):]), 0
+        except (OSError, ValueError):  # a closed pipe: it died
+            pass
+        self._local.proc = None
+        return None, proc.wait()
+
+    def terminate(self):
+        with self._lock:
+            for proc in self._all:
+                proc.terminate()
+
+    def close(self):
+        with self._lock:
+            procs, self._all = list(self._all), set()
+        for proc in procs:
+            try:
+                proc.stdin.close()  # its loop ends
+            except OSError:
+                pass
+        for proc in procs:
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
+def _run_case(spec: Spec, params: dict, cid: str, meta: dict, stop: threading.Event, procs: _CaseProcesses) -> dict:
     folder = spec.output / "cases" / cid
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "metrics.json").unlink(missing_ok=True)  # a failed earlier attempt's numbers must not survive
@@ -209,16 +276,11 @@ def _run_case(spec: Spec, params: dict, cid: str, meta: dict, stop: threading.Ev
     attempts, result = 0, {"status": "failed", "error": "not run", "compute_s": None}
     while attempts <= MAX_RETRIES and not stop.is_set():
         attempts += 1
-        proc = subprocess.Popen([sys.executable, str(CHILD), str(job)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        children.add(proc)
-        out, err = proc.communicate()
-        children.discard(proc)
-        line = next((ln for ln in reversed(out.splitlines()) if ln.startswith("SWEEP-RESULT ")), None)
-        result = json.loads(line[len("SWEEP-RESULT "):]) if line else {
-            "status": "failed", "compute_s": None,
-            "error": (err.strip().splitlines() or [f"exit status {proc.returncode}"])[-1][:2000]}
-        if proc.returncode != EXIT_KERNEL_START:
+        result, died = procs.run(job)
+        if result is None:
+            result = {"status": "failed", "compute_s": None, "exit": died,
+                      "error": (_last_line(folder / LOG) or f"the case process ended, exit status {died}")[:2000]}
+        if result.pop("exit", None) != EXIT_KERNEL_START:
             break
         result["error"] = f"kernel start failed (attempt {attempts}): {result['error']}"
     metrics = {}
@@ -280,12 +342,13 @@ def run_sweep(spec: Spec, workers: int | None = None, progress: bool = True, log
     log(f"{spec.notebook.name}: {len(spec.cases)} cases, {len(spec.cases) - len(todo)} done before, "
         f"{len(todo)} to run on {min(n, max(len(todo), 1))} workers -> {spec.output}")
     meta = provenance()
-    stop, children, lock = threading.Event(), set(), threading.Lock()
+    stop, lock = threading.Event(), threading.Lock()
+    procs = _CaseProcesses(spec.output / "workers.log")
     bar = tqdm(total=len(spec.cases), initial=len(spec.cases) - len(todo), unit="case", desc="sweep",
                disable=not progress)
     pool = ThreadPoolExecutor(max(1, n))
     try:
-        futures = [pool.submit(_run_case, spec, p, cid, meta, stop, children) for p, cid in todo]
+        futures = [pool.submit(_run_case, spec, p, cid, meta, stop, procs) for p, cid in todo]
         for fut in as_completed(futures):
             st = fut.result()
             with lock:
@@ -295,13 +358,13 @@ def run_sweep(spec: Spec, workers: int | None = None, progress: bool = True, log
                 bar.write(f"case {st['case_id']} {st['params']} failed: {st['error']}")
     except KeyboardInterrupt:
         stop.set()
-        for proc in list(children):
-            proc.terminate()
+        procs.terminate()
         for fut in futures:
             fut.cancel()
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        procs.close()
         bar.close()
         _write_results(spec, ids)
     return results_table(spec, ids)
