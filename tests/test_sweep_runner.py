@@ -250,3 +250,14 @@ def test_a_kernel_stuck_in_its_exit_is_terminated_after_half_the_shutdown_wait()
     # SIGTERM at SHUTDOWN_WAIT_S / 2 = 0.5 s, then the polls (0.02 s) and the reaping; 1.5 s leaves room for a
     # loaded machine and is still under the default's 2.5 s wait before any signal
     assert SHUTDOWN_WAIT_S / 2 <= took < 1.5, took
+
+
+def test_a_case_process_that_dies_before_its_case_is_reported_with_its_exit_status(tmp_path, monkeypatch):
+    dead = tmp_path / "dead.py"
+    dead.write_text("import sys\nsys.stderr.write('cannot start\\n')\nsys.exit(3)\n")
+    monkeypatch.setattr(sweep, "CHILD", dead)  # a case process that ends before it reads its first job
+    spec = sweep.load_spec(_spec(tmp_path, parameters={"x": [1.0, 2.0]}, workers=1))
+    res = sweep.run_sweep(spec, progress=False, log=lambda *a: None)
+    assert list(res["status"]) == ["failed", "failed"] and list(res["attempts"]) == [1, 1]  # exit 3: not retried
+    assert all(e == "the case process ended, exit status 3 (see workers.log)" for e in res["error"])
+    assert (tmp_path / "out" / "workers.log").read_text().splitlines() == ["cannot start", "cannot start"]

@@ -230,7 +230,7 @@ class _CaseProcesses:
             proc.stdin.flush()
             for line in proc.stdout:
                 if line.startswith("SWEEP-RESULT "):
-                    return json.loads(line[len("SWEEP-RESULT "):]), 0
+                    return json.loads(line[len("SWEEP-RESULT "):]), None
         except (OSError, ValueError):  # a closed pipe: it died
             pass
         self._local.proc = None
@@ -276,10 +276,12 @@ def _run_case(spec: Spec, params: dict, cid: str, meta: dict, stop: threading.Ev
     attempts, result = 0, {"status": "failed", "error": "not run", "compute_s": None}
     while attempts <= MAX_RETRIES and not stop.is_set():
         attempts += 1
+        (folder / LOG).unlink(missing_ok=True)  # an earlier attempt's, or an earlier sweep's
         result, died = procs.run(job)
         if result is None:
             result = {"status": "failed", "compute_s": None, "exit": died,
-                      "error": (_last_line(folder / LOG) or f"the case process ended, exit status {died}")[:2000]}
+                      "error": (_last_line(folder / LOG) or f"the case process ended, exit status {died} "
+                                f"(see {procs.log.name})")[:2000]}
         if result.pop("exit", None) != EXIT_KERNEL_START:
             break
         result["error"] = f"kernel start failed (attempt {attempts}): {result['error']}"
