@@ -33,9 +33,9 @@ strip: $(STAMP)
 	$(BIN)/python -m regen_suspension.workflow.batch --strip
 
 # both cores: the chapter notebooks (and the tests that read their run) in one worker, in order; every other test on
-# whichever worker is free
+# whichever worker is free; the 15 slowest tests are listed at the end (the suite's budget is 8 minutes)
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --dist loadgroup
+	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --dist loadgroup --durations=15
 
 # the fast tier for day-to-day work: everything but the tests marked slow (notebooks, batch, browser)
 test-fast: $(STAMP)
