@@ -11,6 +11,7 @@ Run by path, not with ``-m``: importing the package would load numba, scipy and 
 process does not need (the kernel it starts imports what the notebook uses). It uses only the
 standard library and papermill.
 """
+import contextlib
 import json
 import os
 import sys
@@ -119,25 +120,22 @@ def serve() -> int:
     return 0
 
 
-class _output_to:
+@contextlib.contextmanager
+def _output_to(path: Path):
     """This process's stdout and stderr (fds 1 and 2, which the kernel it starts inherits) into ``path`` meanwhile."""
-
-    def __init__(self, path: Path):
-        self.path = path
-
-    def __enter__(self):
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    try:
+        yield
+    finally:
         sys.stdout.flush()
         sys.stderr.flush()
-        self.saved = os.dup(1), os.dup(2)
-        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        os.dup2(fd, 1)
-        os.dup2(fd, 2)
-        os.close(fd)
-
-    def __exit__(self, *exc):
-        sys.stdout.flush()
-        sys.stderr.flush()
-        for target, fd in zip((1, 2), self.saved):
+        for target, fd in zip((1, 2), saved):
             os.dup2(fd, target)
             os.close(fd)
 
