@@ -4,8 +4,7 @@
 line of its stdin, a line ``SWEEP-RESULT {json}`` on its stdout for each (the json's ``exit`` is the case's
 status: 0 ok, 1 the notebook failed (a cell raised; not retried), 75 the kernel did not start (retried
 by the runner)). A sweep's worker keeps one such process, so that papermill is imported once per worker,
-not once per case (0.5-0.6 s of a core). Each case has a kernel of its own. ``python papermill_case.py
-JOB`` runs one case and exits with its status.
+not once per case (0.5-0.6 s of a core). Each case has a kernel of its own.
 
 Run by path, not with ``-m``: importing the package would load numba, scipy and pandas, which this
 process does not need (the kernel it starts imports what the notebook uses). It uses only the
@@ -94,13 +93,6 @@ def run_case(job_file: str) -> tuple[dict, int]:
     return result, code
 
 
-def main(job_file: str) -> int:
-    """One case; prints its result line and returns its exit status."""
-    result, code = run_case(job_file)
-    print("SWEEP-RESULT " + json.dumps(dict(result, exit=code)), flush=True)
-    return code
-
-
 def serve() -> int:
     """Cases one after another, as the module's docstring says, until stdin closes."""
     reply = os.fdopen(os.dup(1), "w", buffering=1)  # the result lines' own stream: fds 1 and 2 go to each case's log
@@ -141,4 +133,6 @@ def _output_to(path: Path):
 
 
 if __name__ == "__main__":
-    sys.exit(serve() if sys.argv[1:] == ["--serve"] else main(sys.argv[1]))
+    if sys.argv[1:] != ["--serve"]:
+        sys.exit("usage: python papermill_case.py --serve (job files' paths on stdin, one per line)")
+    sys.exit(serve())
