@@ -3,6 +3,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.integrate import solve_ivp
 
@@ -314,6 +315,54 @@ def test_a_held_integration_run_with_no_mode_held_is_the_held_one_to_the_bit():
                 tally["crossings"] += 1
     # both ways were taken, on pieces where the held and the free integrations differ
     assert tally["kept"] > 20 and tally["held"] > 10 and tally["differ"] > 10 and tally["crossings"] > 10, tally
+
+
+def test_every_located_switch_step_is_the_exact_step_of_the_jumping_right_hand_side():
+    # each step of a fixed-Re run in which the circuit mode switches, redone from its recorded start, against
+    # DOP853 on the same right-hand side (rtol 1e-13) over that one step. The search for a switch must hand the
+    # refinement a state strictly past the switch velocity: where it stopped on it to the last bit (it did, in
+    # about 1 in 4 switches), a switch into charging restarted in the shunt and the step missed by 2e-6 to
+    # 3.4e-5 m/s (of Zdot ~0.05 m/s). Bound 1e-7 m/s: RK4's local error on the dt/4 pieces either side of a
+    # located switch is 3e-11 to 3.2e-9 m/s here (measured), and the bound is 20 times under the smallest miss
+    from regen_suspension import integrator as I
+    from regen_suspension.model import N_AUX
+
+    amp, f_hz = 0.01, 9.0
+    case = prepare_case(rs.SineRoad(amp, f_hz), rs.fixed_re(40.0), None, 1.0)
+    (_, rec, _), = run_cases([case])
+    rec = rec.reshape(-1, case.width)
+    P, geo, dt = case.wheel_params, np.ascontiguousarray(case.geometry[:, :3]), case.dt_s
+    hold = np.zeros(1, np.int64)
+    mdl = (P, geo, case.inv_mass, case.n_body, hold)
+    n = case.y0.size
+    ws = (np.empty((I.WS_ROWS, n)), np.empty((2, 1, N_AUX)))
+    om = 2 * math.pi * f_hz
+    u, w = (lambda t: -amp * math.sin(om * t)), (lambda t: -amp * om * math.cos(om * t))  # the kernel's sine
+    rhs = make_rhs(case)
+    steps = np.flatnonzero(np.diff(rec[:, 11]))
+    assert len(steps) > 30 and set(rec[steps + 1, 11]) == {L.MODE_SHUNT, L.MODE_CHARGING}  # both ways
+    miss = []
+    for r in steps:
+        x = np.array([rec[r, 0], rec[r, 1], rec[r, 3], rec[r, 4], case.y0[4]])
+        t0 = r * dt
+        uu = np.array([[u(t0)], [w(t0)], [u(t0 + dt / 2)], [w(t0 + dt / 2)], [u(t0 + dt)], [w(t0 + dt)]])
+        y = np.empty(n)
+        I._located(x, uu, dt, mdl, y, ws)
+        ref = solve_ivp(rhs, (t0, t0 + dt), x, method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
+        miss.append(max(abs(y[1] - ref[1]), abs(y[3] - ref[3])))
+    assert max(miss) < 1e-7, (steps[int(np.argmax(miss))], max(miss))
+
+
+def test_a_last_bit_change_of_the_road_moves_a_voltage_switched_case_by_round_off_only():
+    # the voltage-switched policy switches hundreds of times on a road; where a switch fell once hung on the last
+    # bit (the search could stop on the switch velocity, above), and a 1e-15 change of the road moved this case's
+    # tracking error by 3.1e-5. Bound 1e-11: round-off grows through the run's located switches, measured 7e-15
+    d = rs.regenerative("continuous_symmetric", "voltage_switched")
+    runs = pd.DataFrame([rs.simulate(rs.city_road(road_factor=1.0 + k * 1e-15, length_m=300), d, 30.0).metrics()
+                         for k in range(3)])
+    assert runs["charging_fraction"].min() > 0.05  # it does switch
+    spread = ((runs.max() - runs.min()) / runs.abs().max()).dropna()
+    assert len(spread) > 20 and spread.max() < 1e-11, spread.sort_values().tail(3)
 
 
 def test_one_linear_model_the_quarter_car_is_its_one_wheel_case():

@@ -354,6 +354,13 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, y, qb, ws):
 
     ``y``: the held integration's state at sc. The held state at the returned fraction goes into ``qb``
     (the integration that found it, kept rather than run again).
+
+    The fraction returned is strictly past zs, on the switched side, so that the mode the controller
+    chooses there is the new one. A point exactly at zs is not past it: the controller's strict
+    ``|E_in| > E_ch`` still chooses the shunt there, so a switch into charging restarted from it would run
+    its first stage in the shunt, and the rest of the step would straddle the jump. The search lands on zs to
+    the last bit often: stopping there had put 176 of the 361 switches into charging of a fixed-Re case at
+    9 Hz (20 s) off by 2.3e-6 to 3.4e-5 m/s of the wheel's velocity in their step.
     """
     q = ws[0][WS_CROSS][: x.size]
     _copy(qb, y)
@@ -367,21 +374,17 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, y, qb, ws):
             c = 0.5 * (a + b)
         _kinked_pieces(x, uu, s, c, dt, mdl, q, ws)
         gc = _wheel_rate_jit(q, j, mdl[1], mdl[3]) - zs
-        if gc == 0.0:
-            a = b = c
-            _copy(qb, q)
-            break
-        if (gc > 0.0) == (ga > 0.0):
-            a, ga = c, gc
-            if side == -1:
-                gb *= 0.5  # Illinois: halve the retained end's value
-            side = -1
-        else:
+        if gc != 0.0 and (gc > 0.0) == (gb > 0.0):  # past the switch velocity: the switched side
             b, gb = c, gc
             _copy(qb, q)
             if side == 1:
                 ga *= 0.5
             side = 1
+        else:  # short of it, or exactly at it, which is not past it either (see above)
+            a, ga = c, gc
+            if side == -1:
+                gb *= 0.5  # Illinois: halve the retained end's value
+            side = -1
     return b
 
 
