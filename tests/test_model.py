@@ -121,6 +121,10 @@ def _convergence_cases():
             cases.append((f"sine {f:g} Hz, {label}", lambda make=make, f=f: (rs.SineRoad(0.01, f), make(), None, 20.0, None)))
         cases.append((f"city 50 km/h, {label}",
                       lambda make=make: (rs.city_road(length_m=400), make(), 50.0, None, None)))
+    # above wheel hop, where a voltage-switched step holds a switch and a kink of Re's law at once: located whole
+    # (held in each mode to the step's end, not piece by piece), the voltage-switched case moved disp_trans by 3.75e-3 under halving
+    for label, make in (dampers[1], ("discontinuous_asymmetric voltage_switched", dampers[3][1])):
+        cases.append((f"sine 14.1 Hz, {label}", lambda make=make: (rs.SineRoad(0.01, 14.1), make(), None, 20.0, None)))
     ind = rs.thesis_generator(inductance=True)
     cases.append(("sine 9 Hz, continuous asymmetric feasible, inductance",
                   lambda: (rs.SineRoad(0.01, 9.0), rs.regenerative(), None, 20.0, ind)))
@@ -351,6 +355,27 @@ def test_every_located_switch_step_is_the_exact_step_of_the_jumping_right_hand_s
         ref = solve_ivp(rhs, (t0, t0 + dt), x, method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
         miss.append(max(abs(y[1] - ref[1]), abs(y[3] - ref[3])))
     assert max(miss) < 1e-7, (steps[int(np.argmax(miss))], max(miss))
+
+
+def test_the_switch_search_s_seed_is_the_root_of_the_cubic_through_both_ends():
+    # a cubic is its own Hermite interpolant: given its values and slopes at 0 and 1, the seed must be its root in
+    # (0, 1) and the slope there, also where Newton from the chord would leave [0, 1] (steep ends, a flat middle)
+    from regen_suspension.integrator import _hermite_root
+
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(200):
+        r = rng.uniform(0.02, 0.98)
+        p, q = rng.uniform(-3.0, 3.0, 2)
+        if 0.0 <= p <= 1.0 or 0.0 <= q <= 1.0:
+            continue  # one root in (0, 1) only
+        k = rng.choice([-1.0, 1.0]) * 10 ** rng.uniform(-3, 2)
+        c = np.polynomial.Polynomial.fromroots([r, p, q]) * k
+        dc = c.deriv()
+        t, slope = _hermite_root(c(0.0), c(1.0), dc(0.0), dc(1.0))
+        assert abs(t - r) < 1e-12 and slope == pytest.approx(dc(r), rel=1e-9, abs=1e-12 * abs(k)), (r, p, q)
+        checked += 1
+    assert checked > 50
 
 
 def test_a_last_bit_change_of_the_road_moves_a_voltage_switched_case_by_round_off_only():

@@ -352,6 +352,14 @@ def _modes_at(x, u, w, mdl, modes, ws):
 def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, y, qb, ws):
     """Fraction of the step in [s, sc] where wheel j's Zdot reaches zs (Illinois on the held integration).
 
+    The first point is the root of the cubic Hermite through g = Zdot - zs and its rate at both ends (the
+    held right-hand side at x and at y: two evaluations, :func:`_hermite_root`), 2e-7 of the step from the
+    switch on a whole step at 9 Hz; the second is twice the cubic's Newton step from it, just past the
+    switch, so the two bracket it within that distance and the chord closes on it. Where a point lands on
+    zs to the last bit, the next one is half of SWITCH_TOL past it (the chord would stay where it is). A
+    located switch took 4.3 integrations to the fraction in place of 8.1 with the chord alone (fixed Re,
+    city road, 60 km/h, whole steps).
+
     ``y``: the held integration's state at sc. The held state at the returned fraction goes into ``qb``
     (the integration that found it, kept rather than run again).
 
@@ -363,13 +371,32 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, y, qb, ws):
     9 Hz (20 s) off by 2.3e-6 to 3.4e-5 m/s of the wheel's velocity in their step.
     """
     q = ws[0][WS_CROSS][: x.size]
+    rows, aux = ws[0], ws[1][0]
+    nw = mdl[0].shape[0]
+    u, w = rows[WS_UA][:nw], rows[WS_UA + 1][:nw]  # free until the first piece below
+    _interp(uu, s, u, w)
+    _ev(x, u, w, mdl, q, aux)
+    da = _wheel_rate_jit(q, j, mdl[1], mdl[3])  # d(Zdot)/dt at both ends, the mode held
+    _interp(uu, sc, u, w)
+    _ev(y, u, w, mdl, q, aux)
+    db = _wheel_rate_jit(q, j, mdl[1], mdl[3])
+    span = sc - s
+    th, slope = _hermite_root(ga, gb, span * dt * da, span * dt * db)
     _copy(qb, y)
     a, b = s, sc
     side = 0
+    cp, gp = s, ga
     for _it in range(60):
         if b - a <= SWITCH_TOL:
             break
-        c = (a * gb - b * ga) / (gb - ga)
+        if _it == 0:  # the root of the cubic through both ends' values and slopes
+            c = s + th * span
+        elif ga == 0.0:  # a is on zs to the last bit: the switched side is just past it (the chord would stay at a)
+            c = a + 0.5 * SWITCH_TOL
+        elif _it == 1:  # twice the cubic's Newton step from there: just past the root, which the two then bracket
+            c = cp - 2.0 * gp * span / slope
+        else:
+            c = (a * gb - b * ga) / (gb - ga)
         if not (a < c < b):
             c = 0.5 * (a + b)
         _kinked_pieces(x, uu, s, c, dt, mdl, q, ws)
@@ -385,12 +412,39 @@ def _crossing(x, uu, s, sc, dt, mdl, j, ga, gb, zs, y, qb, ws):
             if side == -1:
                 gb *= 0.5  # Illinois: halve the retained end's value
             side = -1
+        cp, gp = c, gc
     return b
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
-def _locate_in(x_in, uu, sa, sc, dt, mdl, modes0, agree0, out, ws):
-    """RK4 over [sa, sc] of the step with each mode switch located and restarted from.
+def _hermite_root(g0, g1, d0, d1):
+    """Root in (0, 1) of the cubic Hermite through (0, g0) and (1, g1) with slopes d0 and d1 (g0, g1 of opposite
+    signs), and the cubic's slope there: Newton from the chord's root, kept inside the cubic's sign change."""
+    lo, hi = 0.0, 1.0
+    t = g0 / (g0 - g1)
+    d = g1 - g0
+    for _ in range(60):  # Newton converges in 2-4 on the nearly linear crossings; bisection bounds the rest
+        t2 = t * t
+        t3 = t2 * t
+        h = (2.0 * t3 - 3.0 * t2 + 1.0) * g0 + (t3 - 2.0 * t2 + t) * d0 + (3.0 * t2 - 2.0 * t3) * g1 + (t3 - t2) * d1
+        d = (6.0 * t2 - 6.0 * t) * (g0 - g1) + (3.0 * t2 - 4.0 * t + 1.0) * d0 + (3.0 * t2 - 2.0 * t) * d1
+        if (h > 0.0) == (g0 > 0.0):
+            lo = t
+        else:
+            hi = t
+        tn = t - h / d
+        if not (lo < tn < hi):
+            tn = 0.5 * (lo + hi)
+        if abs(tn - t) <= 1e-15:
+            return tn, d
+        t = tn
+    return t, d
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _locate_in(x_in, uu, sa, sc, dt, mdl, modes0, agree0, out, ws, whole):
+    """RK4 over [sa, sc] of the step with each mode switch located and restarted from; returns sc, or where
+    the rest of the step is still to be located piece by piece (``whole`` only).
 
     Every wheel's mode at the piece's start is held (its force law continued smoothly,
     ``hold[j]``, the model's fifth entry) and integrated to the piece's end; for each wheel whose mode there
@@ -404,6 +458,11 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, modes0, agree0, out, ws):
     same numbers is not done twice: a held integration runs with no mode held wherever its stages choose
     the held modes (:func:`_tracked_kinked`), and is then also the integration with none held; the
     crossing's integration to the switch is kept (:func:`_crossing`).
+
+    ``whole``: [sa, sc] is the whole step, which :func:`_located` hands over first. Where its held
+    integration from the last switch (or the start) ends in the mode it started in, while some stage chose
+    another (a shunt band entered and left again, or a mode that a stage touched), the state and the
+    fraction reached are returned unrefined: :func:`_located_pieces` locates the rest piece by piece.
     """
     P, geo, nb, hold = mdl[0], mdl[1], mdl[3], mdl[4]
     nw = P.shape[0]
@@ -434,9 +493,12 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, modes0, agree0, out, ws):
         if same:  # no net switch: a kink only (tyre, law branch, Re clamp)
             if kept:  # the held integration ran with no mode held
                 _copy(out, y)
+            elif whole:  # perhaps a band crossed within the rest: located piece by piece
+                _copy(out, x)
+                return s
             else:
                 _kinked_pieces(x, uu, s, sc, dt, mdl, out, ws)
-            return
+            return sc
         _held(hold, modes)
         best, first = sc, -1
         for j in range(nw):
@@ -453,30 +515,78 @@ def _locate_in(x_in, uu, sa, sc, dt, mdl, modes0, agree0, out, ws):
         if s >= sc:
             _release(hold)
             _copy(out, x)
-            return
+            return sc
     _release(hold)
+    if whole:
+        _copy(out, x)
+        return s
     _kinked_pieces(x, uu, s, sc, dt, mdl, out, ws)
+    return sc
+
+
+WHOLE, PART = np.bool_(True), np.bool_(False)  # _locate_in's flag, a boolean, not a literal: one compile
 
 
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _located(x, uu, dt, mdl, out, ws):
-    """A step across which the right-hand side can jump: SUBSTEPS pieces, switches located in each.
+    """A step across which the right-hand side can jump, seen to straddle a kink or a jump.
+
+    Where some stage of the step chose another circuit mode than its first and every wheel is a fixed-Re
+    generator without inductance (:func:`_held_smooth`), the step is located whole (:func:`_locate_in`):
+    held to its end, each switch found and restarted from, as long as each held integration ends in
+    another mode than it started (a net switch). Every other step, and the rest of a step whose held
+    integration came back to its mode, goes to :func:`_located_pieces`, which catches a shunt band that
+    Zdot crosses and leaves again within a piece. Located whole,
+    a voltage-switched controlled case (discontinuous asymmetric law, sine 14.1 Hz) was off by 0.40 % in
+    disp_trans at the default step from its value at an eighth of it, against 0.0013 % piece by piece; the step-rule study's off-road inductance case (50 km/h)
+    moved its rms_pog_minus_por_w by 3.0e-3 under a halved step, against 3.3e-4 piece by piece. Why the
+    pieces matter there (a kink of Re's law, the current's transient inside the held step) is not tested
+    separately. A fixed-Re wheel with no coil state has no law kink in a held mode, and there halving moves no metric
+    by more than 3.4e-8 either way. Locating the whole step first, not each of its SUBSTEPS pieces,
+    spares a fixed-Re switch the pieces' work: with the seeded search (:func:`_crossing`) a switch costs
+    6.3 RK4 pieces against 11.9 (300 ohm, city road, 60 km/h), the same order and tolerance; no RK4
+    stage straddles a jump either way.
+    """
+    y = ws[0][WS_STEP + 1][: x.size]
+    modes = ws[0][WS_STEP + 2][: mdl[0].shape[0]]
+    _release(mdl[4])
+    agree = _piece_modes(x, uu, 0.0, 1.0, dt, mdl, y, ws, modes)[1]  # the step's own stages: their modes
+    if agree or not _held_smooth(mdl[0]):
+        _located_pieces(x, uu, 0.0, dt, mdl, out, ws)
+        return
+    s = _locate_in(x, uu, 0.0, 1.0, dt, mdl, modes, agree, out, ws, WHOLE)
+    if s < 1.0:
+        _located_pieces(out, uu, s, dt, mdl, out, ws)
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _held_smooth(P):
+    """True where every wheel is a fixed-Re generator with no coil state: smooth between its switches."""
+    for j in range(P.shape[0]):
+        if P[j][L.KIND] != L.KIND_FIXED_RE or P[j][L.L_E] > 0.0:
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _located_pieces(x, uu, s0, dt, mdl, out, ws):
+    """[s0, 1] of the step in SUBSTEPS equal pieces, the switches located in each (``x`` may be ``out``).
 
     A piece whose stages all see one regime is kept; otherwise :func:`_locate_in` redoes it. The
-    pieces catch a shunt band that Zdot crosses and leaves again within one step (the mode at the
-    step's two ends is then the same), which a single located step would miss.
+    pieces catch a shunt band that Zdot crosses and leaves again within the step (the mode at its
+    two ends is then the same), which a located step would take for a kink.
     """
     cur = ws[0][WS_STEP][: x.size]
     y = ws[0][WS_STEP + 1][: x.size]
     modes = ws[0][WS_STEP + 2][: mdl[0].shape[0]]
     _copy(cur, x)
     for m in range(SUBSTEPS):
-        sa = m / SUBSTEPS
-        sc = (m + 1.0) / SUBSTEPS
+        sa = s0 + (1.0 - s0) * m / SUBSTEPS
+        sc = s0 + (1.0 - s0) * (m + 1.0) / SUBSTEPS
         _release(mdl[4])
         changed, agree = _piece_modes(cur, uu, sa, sc, dt, mdl, y, ws, modes)
         if changed:
-            _locate_in(cur, uu, sa, sc, dt, mdl, modes, agree, y, ws)
+            _locate_in(cur, uu, sa, sc, dt, mdl, modes, agree, y, ws, PART)
         _copy(cur, y)
     _copy(out, cur)
 
@@ -501,7 +611,8 @@ def run_one(P, geo, inv_m, nb, dt, n_steps, xo, vo, sine, shifts, y0, rec_start,
 
     A step whose four stages do not all see the same regime (tyre contact, damper-law branch,
     circuit mode, at any wheel) straddles a kink of the right-hand side, where RK4 loses its
-    order; that step is redone as SUBSTEPS smaller steps, with every jump located. The first
+    order; that step is redone as SUBSTEPS smaller steps, or, where the force can jump, with every jump located
+    (:func:`_located`). The first
     stage of each step is also the record of the state it starts from, so recording costs no
     extra evaluation. ``out`` is the case's flat record buffer, ``width`` channels per row.
     ``y_end``: the state after the last step goes there (an empty array: nowhere), so a run can

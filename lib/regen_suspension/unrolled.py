@@ -57,6 +57,7 @@ HOLD_SHUNT = np.int64(L.FORCE_SHUNT)
 HOLD_CHARGING = np.int64(L.FORCE_CHARGING)
 WHEEL = tuple(np.int64(j) for j in range({max(nw for _, nw in SHAPES)}))  # a wheel as int64, not a literal: one compile
 TOP, NOT_TOP = np.bool_(True), np.bool_(False)  # tracked_'s flag, a boolean, not a literal: one compile
+WHOLE, PART = S.WHOLE, S.PART  # locate_in_'s flag: the whole step, or a piece of it
 '''
 
 
@@ -245,18 +246,48 @@ def located_source(nb: int, nw: int) -> str:
         a(f"        return vb - x{2 * nb + 3 * j + 1}")
     a("    return math.nan")
 
+    # the right-hand side with the modes H held: the slopes that seed S._crossing
+    a("\n")
+    a(jit)
+    a(f"def deriv_{S_}(X, U, W, H, P, geo, inv_m):")
+    a('    """The derivative of the state X, the modes H held (:func:`~regen_suspension.integrator._ev`)."""')
+    L += ctx
+    a(f"    {', '.join(xs)}, = X")
+    a(f"    {', '.join(f'u_{j}' for j in range(nw))}, = U")
+    a(f"    {', '.join(f'w_{j}' for j in range(nw))}, = W")
+    a(f"    {', '.join(hs)}, = H")
+    _ev(L, 4, "v", xs, [f"u_{j}" for j in range(nw)], [f"w_{j}" for j in range(nw)], nb, nw, False, hs,
+        fn=_hot(nw))
+    a("    return " + _tup([f"dv{q}" for q in range(n)]))
+
     # S._crossing: where wheel j's Zdot reaches zs, Illinois on the held integration; the held state there too
     a("\n")
     a(jit)
     a(f"def crossing_{S_}(X, UU, s, sc, dt, H, j, ga, gb, zs, Y, P, geo, inv_m):")
     a('    """:func:`~regen_suspension.integrator._crossing` for this shape: ``(fraction, state there)``."""')
+    a(f"    {', '.join(uu)}, = UU")
+    _inputs(L, "    ", nw, ("s", "sc"))  # ua_j, wa_j at s; ub_j, wb_j at sc
+    ua, wa = _tup([f"ua_{j}" for j in range(nw)]), _tup([f"wa_{j}" for j in range(nw)])
+    ub, wb = _tup([f"ub_{j}" for j in range(nw)]), _tup([f"wb_{j}" for j in range(nw)])
+    a(f"    da = rate_{S_}(deriv_{S_}(X, {ua}, {wa}, H, P, geo, inv_m), j, geo)")
+    a(f"    db = rate_{S_}(deriv_{S_}(Y, {ub}, {wb}, H, P, geo, inv_m), j, geo)")
+    a("    span = sc - s")
+    a("    th, slope = S._hermite_root(ga, gb, span * dt * da, span * dt * db)")
     a("    QB = Y")
     a("    a, b = s, sc")
     a("    side = 0")
+    a("    cp, gp = s, ga")
     a("    for _it in range(60):")
     a("        if b - a <= S.SWITCH_TOL:")
     a("            break")
-    a("        c = (a * gb - b * ga) / (gb - ga)")
+    a("        if _it == 0:")
+    a("            c = s + th * span")
+    a("        elif ga == 0.0:")
+    a("            c = a + 0.5 * S.SWITCH_TOL")
+    a("        elif _it == 1:")
+    a("            c = cp - 2.0 * gp * span / slope")
+    a("        else:")
+    a("            c = (a * gb - b * ga) / (gb - ga)")
     a("        if not (a < c < b):")
     a("            c = 0.5 * (a + b)")
     a(f"        Q = kinked_{S_}(X, UU, s, c, dt, H, P, geo, inv_m)")
@@ -272,6 +303,7 @@ def located_source(nb: int, nw: int) -> str:
     a("            if side == -1:")
     a("                gb *= 0.5")
     a("            side = -1")
+    a("        cp, gp = c, gc")
     a("    return b, QB")
 
     # S._locate_in: a piece with each mode switch located and restarted from
@@ -280,8 +312,8 @@ def located_source(nb: int, nw: int) -> str:
     held = _tup([f"HOLD_CHARGING if m{j} == L.MODE_CHARGING else HOLD_SHUNT" for j in range(nw)])
     a("\n")
     a(jit)
-    a(f"def locate_in_{S_}(X, UU, sa, sc, dt, M0, agree0, P, geo, inv_m):")
-    a('    """:func:`~regen_suspension.integrator._locate_in` for this shape."""')
+    a(f"def locate_in_{S_}(X, UU, sa, sc, dt, M0, agree0, whole, P, geo, inv_m):")
+    a('    """:func:`~regen_suspension.integrator._locate_in` for this shape: ``(state, fraction reached)``."""')
     a(f"    {', '.join(uu)}, = UU")
     a(f"    U2, W2 = {_tup([f'u2_{j}' for j in range(nw)])}, {_tup([f'w2_{j}' for j in range(nw)])}")
     a("    x = X")
@@ -306,8 +338,10 @@ def located_source(nb: int, nw: int) -> str:
         a(f"            zs{j} = S.switch_velocity(rate_{S_}(x, WHEEL[{j}], geo), rate_{S_}(y, WHEEL[{j}], geo), P[{j}])")
     a("        if same:  # no net switch: a kink only (tyre, law branch, Re clamp)")
     a("            if kept:  # the held integration ran with no mode held")
-    a("                return y")
-    a(f"            return kinked_{S_}(x, UU, s, sc, dt, {none}, P, geo, inv_m)")
+    a("                return y, sc")
+    a("            if whole:  # perhaps a band crossed within the rest: located piece by piece")
+    a("                return x, s")
+    a(f"            return kinked_{S_}(x, UU, s, sc, dt, {none}, P, geo, inv_m), sc")
     a("        best, first = sc, -1")
     a("        qbest = y")
     for j in range(nw):
@@ -325,23 +359,38 @@ def located_source(nb: int, nw: int) -> str:
         a(f"        if first == {j}:")
         a(f"            m{j} = e{j}")
     a("        if s >= sc:")
-    a("            return x")
-    a(f"    return kinked_{S_}(x, UU, s, sc, dt, {none}, P, geo, inv_m)")
+    a("            return x, sc")
+    a("    if whole:")
+    a("        return x, s")
+    a(f"    return kinked_{S_}(x, UU, s, sc, dt, {none}, P, geo, inv_m), sc")
 
-    # S._located: SUBSTEPS pieces, the switches located in each
+    # S._located_pieces: SUBSTEPS pieces of [s0, 1], the switches located in each
     a("\n")
     a(jit)
-    a(f"def located_{S_}(X, UU, dt, P, geo, inv_m):")
-    a('    """:func:`~regen_suspension.integrator._located` for this shape."""')
+    a(f"def located_pieces_{S_}(X, UU, s0, dt, P, geo, inv_m):")
+    a('    """:func:`~regen_suspension.integrator._located_pieces` for this shape."""')
     a("    cur = X")
     a("    for m in range(S.SUBSTEPS):")
-    a("        sa = m / S.SUBSTEPS")
-    a("        sc = (m + 1.0) / S.SUBSTEPS")
+    a("        sa = s0 + (1.0 - s0) * m / S.SUBSTEPS")
+    a("        sc = s0 + (1.0 - s0) * (m + 1.0) / S.SUBSTEPS")
     a(f"        y, changed, agree, M = piece_{S_}(cur, UU, sa, sc, dt, {none}, P, geo, inv_m)")
     a("        if changed:")
-    a(f"            y = locate_in_{S_}(cur, UU, sa, sc, dt, M, agree, P, geo, inv_m)")
+    a(f"            y, _s = locate_in_{S_}(cur, UU, sa, sc, dt, M, agree, PART, P, geo, inv_m)")
     a("        cur = y")
     a("    return cur")
+
+    # S._located: the step located whole where a stage changed a mode, else (and for what is left) piece by piece
+    a("\n")
+    a(jit)
+    a(f"def located_{S_}(X, UU, dt, M, agree, P, geo, inv_m):")
+    a('    """:func:`~regen_suspension.integrator._located` for this shape, given the step\'s first-stage modes M '
+      'and whether every stage chose them (the main loop\'s stages are the step\'s piece)."""')
+    a("    if agree or not S._held_smooth(P):")
+    a(f"        return located_pieces_{S_}(X, UU, 0.0, dt, P, geo, inv_m)")
+    a(f"    y, s = locate_in_{S_}(X, UU, 0.0, 1.0, dt, M, agree, WHOLE, P, geo, inv_m)")
+    a("    if s < 1.0:")
+    a(f"        return located_pieces_{S_}(y, UU, s, dt, P, geo, inv_m)")
+    a("    return y")
     return "\n".join(L) + "\n"
 
 
@@ -414,13 +463,16 @@ def kernel_source(nb: int, nw: int) -> str:
     a("            r += 1")
     for q in range(n):
         a(f"        t{q} = s{q} + h2 * da{q}")
-    _ev(L, 8, "b", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False, fn=hot)
+    _ev(L, 8, "b", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False, fn=hot,
+        mode="mdb_")
     for q in range(n):
         a(f"        t{q} = s{q} + h2 * db{q}")
-    _ev(L, 8, "c", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False, fn=hot)
+    _ev(L, 8, "c", t, [f"u1_{j}" for j in range(nw)], [f"w1_{j}" for j in range(nw)], nb, nw, False, fn=hot,
+        mode="mdc_")
     for q in range(n):
         a(f"        t{q} = s{q} + dt * dc{q}")
-    _ev(L, 8, "e", t, [f"u2_{j}" for j in range(nw)], [f"w2_{j}" for j in range(nw)], nb, nw, False, fn=hot)
+    _ev(L, 8, "e", t, [f"u2_{j}" for j in range(nw)], [f"w2_{j}" for j in range(nw)], nb, nw, False, fn=hot,
+        mode="mde_")
     a("        if ra == rb and ra == rc and ra == re:")
     for q in range(n):
         a(f"            s{q} = s{q} + h6 * (da{q} + 2.0 * db{q} + 2.0 * dc{q} + de{q})")
@@ -434,7 +486,9 @@ def kernel_source(nb: int, nw: int) -> str:
     a(f"                cur, _c, _s, _m = piece_{nb}_{nw}(cur, UU, qa, qc, dt, {_tup(['HOLD_NONE'] * nw)}, P, geo, inv_m)")
     a(f"            {', '.join(s)}, = cur")
     a("        else:  # a mode switch can make the force jump: each switch located")
-    a(f"            {', '.join(s)}, = located_{nb}_{nw}({_tup(s)}, {uu}, dt, P, geo, inv_m)")
+    agree = " and ".join(f"md{g}_{j} == md{j}" for g in "bce" for j in range(nw))
+    a(f"            {', '.join(s)}, = located_{nb}_{nw}({_tup(s)}, {uu}, dt, {_tup([f'md{j}' for j in range(nw)])}, "
+      f"{agree}, P, geo, inv_m)")
     body = " and ".join(f"abs(s{q}) < S.DIVERGENCE_BOUND" for q in range(2 * nb))
     a(f"        if not ({body}):  # body coordinates and rates; also catches NaN")
     a("            return n_ + 1")
