@@ -252,3 +252,40 @@ def test_as_printed_power_balance_does_not_close(name, velocities):
     assert np.allclose(missing, expected, rtol=1e-9, atol=1e-9)  # round-off of W-sized terms
     ch = mode == L.MODE_CHARGING
     assert np.abs(expected[ch]).max() > 1.0  # not a round-off effect: watts at the velocities sampled
+
+
+@pytest.mark.parametrize("re", [0.0, 20.0, 194.0, 600.0])
+def test_fixed_re_current_within_2_ulp_of_the_quotient(re, velocities):
+    # fixed_damper_force multiplies E_in by the loop's conductance 1/(Rc + Re [+ r_b]) that pack_params stores
+    # once: the reciprocal's rounding and the product's (each within half an ulp) against the quotient's own
+    # half ulp put the two within 2 ulp of each other, never further (a wrong conductance is off by far more)
+    from regen_suspension.circuit import fixed_damper_force, quasi_static_current
+
+    p = pack_params(damper=rs.fixed_re(re))
+    modes = set()
+    for z in velocities:
+        f, _, i, r, mode, di = fixed_damper_force(float(z), p)
+        quotient = quasi_static_current(float(z), mode, p[L.RE_FIXED], p)
+        assert abs(i - quotient) <= 2.0 * np.spacing(abs(quotient)), (z, mode, i, quotient)
+        assert f == p[L.K_MOTOR] * i and r == re and di == 0.0
+        modes.add(mode)
+    assert modes == {L.MODE_SHUNT, L.MODE_CHARGING}  # both of its branches were checked
+
+
+def test_wheel_terms_fast_paths_equal_damper_force(velocities):
+    # wheel_terms calls fixed_damper_force (fixed Re, no coil state) and target_force (a passive law) itself,
+    # not through damper_force: the same numbers to the bit for every damper, plain and compiled
+    from regen_suspension.model import wheel_terms
+
+    dampers = (rs.conventional(), rs.fixed_re(30.0), rs.fixed_re(0.0),
+               *(rs.regenerative(n, pol) for n in LAWS for pol in ("feasible", "voltage_switched")))
+    for d in dampers:
+        for gen in (rs.thesis_generator(), rs.thesis_generator(inductance=True)):
+            p = pack_params(damper=d, generator=gen)
+            for z in velocities[::53]:
+                for fn, wt in ((damper_force, wheel_terms), (_twins.JIT["damper_force"], _twins.JIT["wheel_terms"])):
+                    want = fn(float(z), 0.3, p, 0)  # (force, target, current, re, mode, di); current 0.3 A
+                    terms = wt(0.0, float(z), 0.0, 0.0, 0.3, 0.0, 0.0, p, 0)  # the body point at Zdot = z
+                    got = (*terms[3:8], terms[2])
+                    for a, b in zip(want, got):
+                        assert a == b or (math.isnan(a) and math.isnan(b)), (d, z, want, got)

@@ -40,8 +40,9 @@ DAMPERS = {"linear": "rs.linear()", "fixed_re": "rs.fixed_re(10.0)"}
 #: (file, the line as it stands, the edited line, the damper of DAMPERS whose result the edit moves)
 EDITS = {
     "damper law": ("dampers.py", "    return p[L.C_LIN] * zd\n", "    return 2.0 * p[L.C_LIN] * zd\n", "linear"),
-    "circuit": ("circuit.py", "    return p[L.K_MOTOR] * i, target, i, re, mode, di\n",
-                "    return 2.0 * p[L.K_MOTOR] * i, target, i, re, mode, di\n", "fixed_re"),
+    # the fixed-Re damper without inductance (the probe's) has its own force line (fixed_damper_force)
+    "circuit": ("circuit.py", "    return p[L.K_MOTOR] * i, target, i, re, mode, 0.0\n",
+                "    return 2.0 * p[L.K_MOTOR] * i, target, i, re, mode, 0.0\n", "fixed_re"),
     "model": ("model.py", "    fs = p[L.KS] * (zb - xu)\n", "    fs = 2.0 * p[L.KS] * (zb - xu)\n", "linear"),
 }
 

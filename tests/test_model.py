@@ -412,3 +412,16 @@ def test_one_linear_model_the_quarter_car_is_its_one_wheel_case():
     for part in (np.real, np.imag):  # sorted separately: equal values split by round-off would reorder pairs
         assert np.allclose(np.sort(part(both)), np.sort(part(np.repeat(corner, 2))), rtol=1e-9)
     assert rs.linear_frequency_response is linear.transmissibility
+
+
+def test_geometry_bounce_column_must_be_one():
+    # evaluate_body and the unrolled kernels take every wheel's bounce coefficient as 1 (no multiplication):
+    # a Case that says otherwise is refused by name, not integrated with the wrong coupling
+    from dataclasses import replace
+
+    case = prepare_case(rs.SineRoad(0.01, 1.0), rs.conventional(), None, 1.0)
+    bad = case.geometry.copy()
+    bad[0, 0] = 0.5
+    with pytest.raises(rs.ParameterError, match=r"geometry\[:, 0\] = \[0.5\]: must be 1"):
+        replace(case, geometry=bad)
+    assert replace(case, geometry=case.geometry.copy()).geometry[0, 0] == 1.0

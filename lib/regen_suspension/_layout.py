@@ -50,7 +50,11 @@ INV_MU = 34  # 1/Mu, 1/kg
 E_SWITCH = 35  # |E_in| above which the switch may go to A-B, V: E_b + E_d (bridge), the minimum input (converter)
 CLAMP_V = 36  # clamp across the coil terminals: the voltage it holds, V (inf: no clamp)
 KINKS = 37  # what the circuit's evaluation must test for: KINK_MODE + KINK_CLAMP (pack_params sets it)
-N_PARAMS = 38
+# the fixed-Re damper's constant loop conductances (pack_params sets them; 0 for the other kinds): its current is
+# E_in times one, not E_in over a sum, a division less in each evaluation's chain from Zdot to the force
+G_SHUNT = 38  # 1 / (Rc + Re), 1/ohm
+G_CHARGING = 39  # 1 / (Rc + Re + r_b), 1/ohm
+N_PARAMS = 40
 
 # bits of p[KINKS], so that the common case (feasible bridge, no clamp: 0) costs one test per evaluation
 KINK_MODE = 1.0  # a mode switch makes the right-hand side jump: the bridge charging with a fixed Re, the

@@ -144,6 +144,23 @@ def quasi_static_current(zd, mode, re, p):
     return ein / loop_resistance(mode, re, p)
 
 
+def fixed_damper_force(zd, p, held=0):
+    """:func:`damper_force` of the fixed-Re damper without inductance, small enough to be inlined where it is
+    called (:func:`~regen_suspension.model.wheel_terms` calls it first).
+
+    The current of :func:`quasi_static_current` with its loop's constant conductance (``p[G_SHUNT]``,
+    ``p[G_CHARGING]``) in place of the division by :func:`loop_resistance`, which lay on each evaluation's path
+    from Zdot to the force: within 2 ulp of the quotient (``test_circuit``).
+    """
+    mode, re, target = fixed_setting(zd, p, held)
+    ein = p[L.K_MOTOR] * zd
+    if mode == L.MODE_CHARGING:
+        i = _sign(ein) * (abs(ein) - (p[L.E_B] + p[L.E_D])) * p[L.G_CHARGING]
+    else:
+        i = ein * p[L.G_SHUNT]
+    return p[L.K_MOTOR] * i, target, i, re, mode, 0.0
+
+
 def current_rate(zd, i, mode, re, p):
     """di/dt in A/s of the coil with inductance L_e (0 when L_e = 0).
 
@@ -193,6 +210,8 @@ def damper_force(zd, i_state, p, held=0):
         f = target_force(zd, p)
         return f, f, 0.0, 0.0, L.MODE_PASSIVE, 0.0
     if p[L.KIND] == L.KIND_FIXED_RE:
+        if p[L.L_E] <= 0.0:
+            return fixed_damper_force(zd, p, held)
         # its own small function, not controller_setting's first branch: the compiler inlines this one, while
         # the call of the whole controller (not inlined) cost the fixed-Re library grid about a quarter of its
         # step (alternating runs: 164-198 against 239-349 ns a step; the same results to the bit)

@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import _layout as L
-from .circuit import damper_force
-from .dampers import regenerative, target_branch
+from .circuit import damper_force, fixed_damper_force, loop_resistance
+from .dampers import regenerative, target_branch, target_force
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, as_circuit, thesis_circuit,
                          thesis_generator, thesis_vehicle)
 
@@ -81,7 +81,19 @@ def wheel_terms(zb, vb, xu, vu, i, u, w, p, held=0):
     total tyre force (N) and the wheel's regime code (< 64).
     """
     zd = vb - vu
-    fd, target, cur, re, mode, di = damper_force(zd, i, p, held)
+    # the fixed-Re damper without a coil state and the passive law called here, not through damper_force: the
+    # first is small and the compiler inlines it, the second skips a call level. On the library's cases (one
+    # pinned thread, the best of 5-7 passes, alternating with the previous code) a fixed-Re step took 74.6-76.5
+    # ns against 113.9-116.3 (with the bounce row of evaluate_body taken as 1 and the conductance in place of
+    # the division: 100-104 alone), a conventional one 67.5-75.8 against 85.5-94.4, a controlled one unchanged
+    # (173-194 against 176-200); the same numbers as damper_force's to the bit (test_circuit)
+    if p[L.KIND] == L.KIND_FIXED_RE and p[L.L_E] <= 0.0:
+        fd, target, cur, re, mode, di = fixed_damper_force(zd, p, held)
+    elif p[L.KIND] == L.KIND_LAW:
+        fd = target_force(zd, p)
+        target, cur, re, mode, di = fd, 0.0, 0.0, L.MODE_PASSIVE, 0.0
+    else:
+        fd, target, cur, re, mode, di = damper_force(zd, i, p, held)
     fs = p[L.KS] * (zb - xu)
     f_contact = p[L.W] + p[L.KT] * (xu - u) + p[L.CT] * (vu - w)
     ft = f_contact if f_contact > 0.0 else 0.0  # (2.3.6)/(2.3.7), erratum E2
@@ -122,14 +134,14 @@ def evaluate_body(y, u, w, P, geo, inv_m, nb, dy, aux, hold):
     base = 2 * nb
     for j in range(nw):
         p = P[j]
-        zb = 0.0
-        vb = 0.0
-        for k in range(nb):
+        zb = y[0]  # geo[j, 0] = 1: the bounce moves every wheel's point one for one (Case holds it)
+        vb = y[1]
+        for k in range(1, nb):
             zb += geo[j, k] * y[2 * k]
             vb += geo[j, k] * y[2 * k + 1]
         o = base + 3 * j
         f, acc_u, di, fd, target, cur, re, mode, ft, r = wheel_terms(zb, vb, y[o], y[o + 1], y[o + 2], u[j], w[j], p, hold[j])
-        g0 -= geo[j, 0] * f
+        g0 -= f
         if nb > 1:
             g1 -= geo[j, 1] * f
         if nb > 2:
@@ -158,8 +170,8 @@ def evaluate_body(y, u, w, P, geo, inv_m, nb, dy, aux, hold):
 
 def wheel_rate(y, j, geo, nb):
     """Relative velocity Zdot (m/s, compression +) of wheel j's damper in state y."""
-    vb = 0.0
-    for k in range(nb):
+    vb = y[1]  # geo[j, 0] = 1 (evaluate_body)
+    for k in range(1, nb):
         vb += geo[j, k] * y[2 * k + 1]
     return vb - y[2 * nb + 3 * j + 1]
 
@@ -193,6 +205,9 @@ def pack_params(vehicle: VehicleParams | None = None, damper=None, generator: Ge
     else:  # the converter: no EMF and no resistance of the battery's in the coil's loop (see _layout);
         p[L.E_B], p[L.E_D], p[L.R_B] = 0.0, 0.0, 0.0  # its efficiency acts on the stored power alone (power_split)
     p[L.CLAMP_V] = c.clamp_voltage_v
+    if d.kind == L.KIND_FIXED_RE:  # Rc > 0 (GeneratorParams), so both are finite
+        p[L.G_SHUNT] = 1.0 / loop_resistance(L.MODE_SHUNT, p[L.RE_FIXED], p)
+        p[L.G_CHARGING] = 1.0 / loop_resistance(L.MODE_CHARGING, p[L.RE_FIXED], p)
     clamp = d.is_electrical and c.clamp_voltage_v < np.inf
     if clamp and p[L.L_E] <= 0.0:
         raise ParameterError(f"clamp_voltage_v = {c.clamp_voltage_v:g} V with the coil's inductance off: the clamp "

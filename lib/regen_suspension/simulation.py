@@ -124,6 +124,10 @@ class Case:
             self.wheel_params = self.p.reshape(1, -1)
         if self.geometry is None:
             self.geometry = np.array([[1.0, 0.0, 0.0, 0.0]])
+        bounce = np.asarray(self.geometry)[:, 0]
+        if not np.all(bounce == 1.0):  # evaluate_body and the unrolled kernels take it as 1, not multiply by it
+            raise ParameterError(f"geometry[:, 0] = {bounce.tolist()}: must be 1 for every wheel (the bounce "
+                                 "coordinate moves each wheel's point one for one; rows are [1, x_m, y_m, delay_s])")
         if self.inv_mass is None:
             self.inv_mass = np.array([self.p[L.INV_MS], 0.0, 0.0])
         if not self.roads:

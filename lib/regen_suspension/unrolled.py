@@ -77,9 +77,9 @@ def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None, fn="_wheel_
     lines.append(f"{pad}r{stage} = 0")
     for j in range(nw):
         o = 2 * nb + 3 * j
-        lines.append(f"{pad}zb = 0.0")
-        lines.append(f"{pad}vb = 0.0")
-        for k in range(nb):
+        lines.append(f"{pad}zb = {state[0]}")  # geo[j, 0] = 1, as in evaluate_body
+        lines.append(f"{pad}vb = {state[1]}")
+        for k in range(1, nb):
             lines.append(f"{pad}zb += g{j}_{k} * {state[2 * k]}")
             lines.append(f"{pad}vb += g{j}_{k} * {state[2 * k + 1]}")
         md = f"{mode}{j}" if mode else "_md"
@@ -87,7 +87,8 @@ def _ev(lines, ind, stage, state, u, w, nb, nw, keep_aux, hold=None, fn="_wheel_
         held = f", {hold[j]}" if hold else ""
         lines.append(f"{pad}f, accu, di, {aux}, rj = {fn}(zb, vb, {state[o]}, {state[o + 1]}, {state[o + 2]}, "
                      f"{u[j]}, {w[j]}, p{j}{held})")
-        for k in range(nb):
+        lines.append(f"{pad}gb0 -= f")
+        for k in range(1, nb):
             lines.append(f"{pad}gb{k} -= g{j}_{k} * f")
         lines.append(f"{pad}d{stage}{o} = {state[o + 1]}")
         lines.append(f"{pad}d{stage}{o + 1} = accu")
@@ -141,7 +142,7 @@ def located_source(nb: int, nw: int) -> str:
     uu = _step_inputs(nw)
     hs = [f"hd{j}" for j in range(nw)]
     ctx = [f"    p{j} = P[{j}]" for j in range(nw)]
-    ctx += [f"    g{j}_{k} = geo[{j}, {k}]" for j in range(nw) for k in range(nb)]
+    ctx += [f"    g{j}_{k} = geo[{j}, {k}]" for j in range(nw) for k in range(1, nb)]  # geo[j, 0] = 1
     ctx += [f"    im{k} = inv_m[{k}]" for k in range(nb)]
     unpack = [f"    {', '.join(xs)}, = X", f"    {', '.join(uu)}, = UU"]
     none = _tup(["HOLD_NONE"] * nw)
@@ -240,8 +241,8 @@ def located_source(nb: int, nw: int) -> str:
     a(f"    {', '.join(xs)}, = X")
     for j in range(nw):
         a(f"    if j == {j}:")
-        a("        vb = 0.0")
-        for k in range(nb):
+        a("        vb = x1")  # geo[j, 0] = 1, as in wheel_rate
+        for k in range(1, nb):
             a(f"        vb += geo[{j}, {k}] * x{2 * k + 1}")
         a(f"        return vb - x{2 * nb + 3 * j + 1}")
     a("    return math.nan")
@@ -410,7 +411,7 @@ def kernel_source(nb: int, nw: int) -> str:
     a("    yarr = np.empty(n)")
     for j in range(nw):
         a(f"    p{j} = P[{j}]")
-        for k in range(nb):
+        for k in range(1, nb):  # geo[j, 0] = 1
             a(f"    g{j}_{k} = geo[{j}, {k}]")
         a(f"    sh{j} = shifts[{j}]")
         a(f"    sn{j} = 0.0")
