@@ -255,19 +255,24 @@ def test_as_printed_power_balance_does_not_close(name, velocities):
 
 
 @pytest.mark.parametrize("re", [0.0, 20.0, 194.0, 600.0])
-def test_fixed_re_current_within_2_ulp_of_the_quotient(re, velocities):
+def test_fixed_re_current_and_force_within_ulps_of_the_quotient(re, velocities):
     # fixed_damper_force multiplies E_in by the loop's conductance 1/(Rc + Re [+ r_b]) that pack_params stores
     # once: the reciprocal's rounding and the product's (each within half an ulp) against the quotient's own
     # half ulp put the two within 2 ulp of each other, never further (a wrong conductance is off by far more)
     from regen_suspension.circuit import fixed_damper_force, quasi_static_current
 
+    # The force is C Zdot (- F0 sign Zdot), C and F0 from pack_params, not k i: the two forms round at most 6 and
+    # 4 times at the scale M = C |Zdot| (>= |F| and F0), each by half an ulp of it, so they differ by at most
+    # 5 ulp of M
     p = pack_params(damper=rs.fixed_re(re))
     modes = set()
     for z in velocities:
         f, _, i, r, mode, di = fixed_damper_force(float(z), p)
         quotient = quasi_static_current(float(z), mode, p[L.RE_FIXED], p)
         assert abs(i - quotient) <= 2.0 * np.spacing(abs(quotient)), (z, mode, i, quotient)
-        assert f == p[L.K_MOTOR] * i and r == re and di == 0.0
+        c = p[L.C_CHARGING] if mode == L.MODE_CHARGING else p[L.C_SHUNT]
+        assert abs(f - p[L.K_MOTOR] * i) <= 5.0 * np.spacing(c * abs(z)), (z, mode, f, p[L.K_MOTOR] * i)
+        assert r == re and di == 0.0
         modes.add(mode)
     assert modes == {L.MODE_SHUNT, L.MODE_CHARGING}  # both of its branches were checked
 

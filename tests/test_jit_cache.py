@@ -41,8 +41,8 @@ DAMPERS = {"linear": "rs.linear()", "fixed_re": "rs.fixed_re(10.0)"}
 EDITS = {
     "damper law": ("dampers.py", "    return p[L.C_LIN] * zd\n", "    return 2.0 * p[L.C_LIN] * zd\n", "linear"),
     # the fixed-Re damper without inductance (the probe's) has its own force line (fixed_damper_force)
-    "circuit": ("circuit.py", "    return p[L.K_MOTOR] * i, target, i, re, mode, 0.0\n",
-                "    return 2.0 * p[L.K_MOTOR] * i, target, i, re, mode, 0.0\n", "fixed_re"),
+    "circuit": ("circuit.py", "    return p[L.C_SHUNT] * zd, target, i, re, mode, 0.0\n",
+                "    return 2.0 * p[L.C_SHUNT] * zd, target, i, re, mode, 0.0\n", "fixed_re"),
     "model": ("model.py", "    fs = p[L.KS] * (zb - xu)\n", "    fs = 2.0 * p[L.KS] * (zb - xu)\n", "linear"),
 }
 

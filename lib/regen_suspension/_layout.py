@@ -54,7 +54,12 @@ KINKS = 37  # what the circuit's evaluation must test for: KINK_MODE + KINK_CLAM
 # E_in times one, not E_in over a sum, a division less in each evaluation's chain from Zdot to the force
 G_SHUNT = 38  # 1 / (Rc + Re), 1/ohm
 G_CHARGING = 39  # 1 / (Rc + Re + r_b), 1/ohm
-N_PARAMS = 40
+# and its force's coefficients, F = C Zdot in shunt and C Zdot - F0 sign(Zdot) while charging: k times the current,
+# one multiplication from Zdot to the force (N s/m, N)
+C_SHUNT = 40  # k^2 / (Rc + Re)
+C_CHARGING = 41  # k^2 / (Rc + Re + r_b)
+F_CHARGING = 42  # k (E_b + E_d) / (Rc + Re + r_b)
+N_PARAMS = 43
 
 # bits of p[KINKS], so that the common case (feasible bridge, no clamp: 0) costs one test per evaluation
 KINK_MODE = 1.0  # a mode switch makes the right-hand side jump: the bridge charging with a fixed Re, the

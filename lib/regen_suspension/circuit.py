@@ -149,16 +149,20 @@ def fixed_damper_force(zd, p, held=0):
     called (:func:`~regen_suspension.model.wheel_terms` calls it first).
 
     The current of :func:`quasi_static_current` with its loop's constant conductance (``p[G_SHUNT]``,
-    ``p[G_CHARGING]``) in place of the division by :func:`loop_resistance`, which lay on each evaluation's path
-    from Zdot to the force: within 2 ulp of the quotient (``test_circuit``).
+    ``p[G_CHARGING]``) in place of the division by :func:`loop_resistance`: within 2 ulp of the quotient. The
+    force k i from Zdot in one multiplication, ``C_SHUNT Zdot`` or ``C_CHARGING Zdot - F_CHARGING sign(Zdot)``
+    (pack_params): within 5 ulp of k i at the scale of C |Zdot| (``test_circuit``). Both took a division and two
+    multiplications off each evaluation's path from Zdot to the force; the second alone, 8 % of a fixed-Re step
+    (76.3-77.3 ns against 83.3-83.6, one pinned thread, alternating runs).
     """
     mode, re, target = fixed_setting(zd, p, held)
     ein = p[L.K_MOTOR] * zd
     if mode == L.MODE_CHARGING:
-        i = _sign(ein) * (abs(ein) - (p[L.E_B] + p[L.E_D])) * p[L.G_CHARGING]
-    else:
-        i = ein * p[L.G_SHUNT]
-    return p[L.K_MOTOR] * i, target, i, re, mode, 0.0
+        s = _sign(zd)  # k > 0: the sign of E_in
+        i = s * (abs(ein) - (p[L.E_B] + p[L.E_D])) * p[L.G_CHARGING]
+        return p[L.C_CHARGING] * zd - s * p[L.F_CHARGING], target, i, re, mode, 0.0
+    i = ein * p[L.G_SHUNT]
+    return p[L.C_SHUNT] * zd, target, i, re, mode, 0.0
 
 
 def current_rate(zd, i, mode, re, p):

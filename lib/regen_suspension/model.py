@@ -208,6 +208,9 @@ def pack_params(vehicle: VehicleParams | None = None, damper=None, generator: Ge
     if d.kind == L.KIND_FIXED_RE:  # Rc > 0 (GeneratorParams), so both are finite
         p[L.G_SHUNT] = 1.0 / loop_resistance(L.MODE_SHUNT, p[L.RE_FIXED], p)
         p[L.G_CHARGING] = 1.0 / loop_resistance(L.MODE_CHARGING, p[L.RE_FIXED], p)
+        k = p[L.K_MOTOR]
+        p[L.C_SHUNT], p[L.C_CHARGING] = k * k * p[L.G_SHUNT], k * k * p[L.G_CHARGING]
+        p[L.F_CHARGING] = k * (p[L.E_B] + p[L.E_D]) * p[L.G_CHARGING]
     clamp = d.is_electrical and c.clamp_voltage_v < np.inf
     if clamp and p[L.L_E] <= 0.0:
         raise ParameterError(f"clamp_voltage_v = {c.clamp_voltage_v:g} V with the coil's inductance off: the clamp "
