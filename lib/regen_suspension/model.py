@@ -84,8 +84,8 @@ def wheel_terms(zb, vb, xu, vu, i, u, w, p, held=0):
     # the fixed-Re damper without a coil state and the passive law called here, not through damper_force: the
     # first is small and the compiler inlines it, the second skips a call level. On the library's cases (one
     # pinned thread, the best of 5-7 passes, alternating with the previous code) a fixed-Re step took 74.6-76.5
-    # ns against 113.9-116.3 (with the bounce row of evaluate_body taken as 1 and the conductance in place of
-    # the division: 100-104 alone), a conventional one 67.5-75.8 against 85.5-94.4, a controlled one unchanged
+    # ns against 113.9-116.3 (the conductance in place of the division alone: 100-104; with evaluate_body's
+    # bounce row taken as 1 too: 95-97), a conventional one 67.5-75.8 against 85.5-94.4, a controlled one unchanged
     # (173-194 against 176-200); the same numbers as damper_force's to the bit (test_circuit)
     if p[L.KIND] == L.KIND_FIXED_RE and p[L.L_E] <= 0.0:
         fd, target, cur, re, mode, di = fixed_damper_force(zd, p, held)
