@@ -18,7 +18,7 @@ from . import circuit, dampers, model
 # in dependency order: a function may call only those listed before it
 PHYSICS = (
     (dampers, ("piecewise_force", "_tanh", "_tanh_over_x", "saturating_force", "saturating_secant", "target_force", "target_secant", "target_branch")),
-    (circuit, ("_sign", "fixed_setting", "controller_setting", "loop_resistance", "quasi_static_current", "fixed_damper_force", "current_rate", "damper_force")),
+    (circuit, ("_sign", "passive_force", "fixed_setting", "controller_setting", "loop_resistance", "quasi_static_current", "fixed_damper_force", "current_rate", "damper_force")),
     (model, ("circuit_branch", "wheel_terms", "evaluate_body", "wheel_rate")),
 )
 

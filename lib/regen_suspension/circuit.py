@@ -144,6 +144,12 @@ def quasi_static_current(zd, mode, re, p):
     return ein / loop_resistance(mode, re, p)
 
 
+def passive_force(zd, p):
+    """:func:`damper_force` of a passive damper (``KIND_LAW``): its law's force, no circuit."""
+    f = target_force(zd, p)
+    return f, f, 0.0, 0.0, L.MODE_PASSIVE, 0.0
+
+
 def fixed_damper_force(zd, p, held=0):
     """:func:`damper_force` of the fixed-Re damper without inductance, small enough to be inlined where it is
     called (:func:`~regen_suspension.model.wheel_terms` calls it first).
@@ -211,8 +217,7 @@ def damper_force(zd, i_state, p, held=0):
     (force_n, target_n, current_a, re_ohm, mode, di_dt)
     """
     if p[L.KIND] == L.KIND_LAW:
-        f = target_force(zd, p)
-        return f, f, 0.0, 0.0, L.MODE_PASSIVE, 0.0
+        return passive_force(zd, p)
     if p[L.KIND] == L.KIND_FIXED_RE:
         if p[L.L_E] <= 0.0:
             return fixed_damper_force(zd, p, held)

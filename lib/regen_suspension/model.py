@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import _layout as L
-from .circuit import damper_force, fixed_damper_force, loop_resistance
-from .dampers import regenerative, target_branch, target_force
+from .circuit import damper_force, fixed_damper_force, loop_resistance, passive_force
+from .dampers import regenerative, target_branch
 from .parameters import (CircuitParams, GeneratorParams, ParameterError, VehicleParams, as_circuit, thesis_circuit,
                          thesis_generator, thesis_vehicle)
 
@@ -90,8 +90,7 @@ def wheel_terms(zb, vb, xu, vu, i, u, w, p, held=0):
     if p[L.KIND] == L.KIND_FIXED_RE and p[L.L_E] <= 0.0:
         fd, target, cur, re, mode, di = fixed_damper_force(zd, p, held)
     elif p[L.KIND] == L.KIND_LAW:
-        fd = target_force(zd, p)
-        target, cur, re, mode, di = fd, 0.0, 0.0, L.MODE_PASSIVE, 0.0
+        fd, target, cur, re, mode, di = passive_force(zd, p)
     else:
         fd, target, cur, re, mode, di = damper_force(zd, i, p, held)
     fs = p[L.KS] * (zb - xu)
